@@ -1,0 +1,5 @@
+import sys
+
+from modbench.cli import main
+
+sys.exit(main())

@@ -1,0 +1,121 @@
+"""Gymnasium-Robotics Fetch tasks (``-v4``, MuJoCo bindings) behind the GoalTask interface.
+
+Fetch's observation is the reference of the canonical layout: its 25-dim vector (10-dim for
+Reach) is already the canonical features in canonical order, and its 4-dim action is the
+canonical action, so the adapter passes both through untouched and adds only the task's
+modules (thesis section 5.2: reach the object, then manipulate it), ``is_success`` at reset and
+a Python ``float`` reward.
+"""
+
+from __future__ import annotations
+
+import itertools
+from typing import Any
+
+import gymnasium
+import numpy as np
+
+from modbench.features import CANONICAL_FEATURES
+from modbench.spec import ModuleSpec, TaskSpec
+from modbench.task import GoalTask, Observation
+
+_ALL = tuple(f.name for f in CANONICAL_FEATURES)
+_ARM = ("ee_pos", "gripper_state", "ee_velp", "gripper_vel")
+
+
+def _reach_object() -> ModuleSpec:
+    return ModuleSpec("reach_object", "reach", _ARM, achieved="ee_pos", subgoal="object_pos")
+
+
+def _manipulate(name: str) -> ModuleSpec:
+    return ModuleSpec(name, name, _ALL, achieved="object_pos", subgoal="task_goal")
+
+
+def _spec(
+    name: str, raw_id: str, features: tuple[str, ...], modules: tuple[ModuleSpec, ...], text: str
+) -> TaskSpec:
+    return TaskSpec(
+        id=f"modbench/Fetch{name}-v0",
+        simulator="gymnasium-robotics",
+        robot="fetch",
+        max_episode_steps=50,
+        features=features,
+        distance_threshold=0.05,
+        modules=modules,
+        edges=tuple((a.name, b.name) for a, b in itertools.pairwise(modules)),
+        description=text,
+        reference_env=raw_id,
+    )
+
+
+FETCH_TASKS: dict[str, TaskSpec] = {
+    "reach": _spec(
+        "Reach",
+        "FetchReach-v4",
+        _ARM,
+        (ModuleSpec("reach", "reach", _ARM, achieved="ee_pos", subgoal="task_goal"),),
+        "move the gripper to a point in 3D space",
+    ),
+    "push": _spec(
+        "Push",
+        "FetchPush-v4",
+        _ALL,
+        (_reach_object(), _manipulate("push")),
+        "push a box to a goal on the table (gripper blocked)",
+    ),
+    "pick_and_place": _spec(
+        "PickAndPlace",
+        "FetchPickAndPlace-v4",
+        _ALL,
+        (_reach_object(), _manipulate("carry")),
+        "pick a box up and carry it to a goal, possibly in the air",
+    ),
+    "slide": _spec(
+        "Slide",
+        "FetchSlide-v4",
+        _ALL,
+        (_reach_object(), _manipulate("slide")),
+        "hit a puck so that it slides to a goal out of reach (gripper blocked)",
+    ),
+}
+
+
+class FetchTask(GoalTask):
+    """One Fetch task; ``task`` is a key of ``FETCH_TASKS``; ``spec`` replaces its default spec."""
+
+    metadata: dict[str, Any] = {"render_modes": ["human", "rgb_array", "depth_array"], "render_fps": 25}
+
+    def __init__(self, task: str, render_mode: str | None = None, spec: TaskSpec | None = None) -> None:
+        super().__init__(spec or FETCH_TASKS[task])
+        import gymnasium_robotics  # noqa: F401  (registers the Fetch environments)
+
+        reference = self.task_spec.reference_env
+        assert reference is not None
+        self._env: Any = gymnasium.make(reference, render_mode=render_mode).unwrapped
+        self.render_mode = render_mode
+        self.observation_space = self._env.observation_space
+        self.action_space = self._env.action_space
+
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[Observation, dict[str, Any]]:
+        super().reset(seed=seed)
+        obs, info = self._env.reset(seed=seed, options=options)
+        info["is_success"] = self._env._is_success(obs["achieved_goal"], obs["desired_goal"])
+        return obs, info
+
+    def step(self, action: np.ndarray) -> tuple[Observation, float, bool, bool, dict[str, Any]]:
+        obs, reward, terminated, truncated, info = self._env.step(action)
+        # Fetch returns a numpy float32 reward; the Gymnasium contract (and SB3's checker) wants a float
+        return obs, float(reward), bool(terminated), bool(truncated), info
+
+    def compute_reward(
+        self, achieved_goal: np.ndarray, desired_goal: np.ndarray, info: Any = None
+    ) -> np.ndarray:
+        return self._env.compute_reward(achieved_goal, desired_goal, info)
+
+    def render(self) -> Any:
+        return self._env.render()
+
+    def close(self) -> None:
+        self._env.close()
