@@ -3,13 +3,17 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
+import json
 import logging
 import os
 import sys
 import warnings
 from collections.abc import Sequence
+from pathlib import Path
 
 from modbench.errors import ModbenchError
+from modbench.registry import task_spec
 
 EXIT_USAGE = 2
 
@@ -28,7 +32,7 @@ def _quiet_simulators() -> None:
 
 
 def cmd_tasks(args: argparse.Namespace) -> int:
-    from modbench.registry import task_ids, task_spec
+    from modbench.registry import task_ids
 
     rows = []
     for task_id in task_ids():
@@ -44,7 +48,6 @@ def cmd_tasks(args: argparse.Namespace) -> int:
 
 def cmd_check(args: argparse.Namespace) -> int:
     from modbench.checks import check_task
-    from modbench.registry import task_spec
 
     spec = task_spec(args.task)  # unknown ids fail here, before any simulator is loaded
     results = check_task(spec, seed=args.seed)
@@ -60,7 +63,7 @@ def cmd_perf_adapters(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
     from modbench.perf import adapter_overhead
-    from modbench.registry import task_ids, task_spec
+    from modbench.registry import task_ids
 
     ids = args.task or [t for t in task_ids() if task_spec(t).reference_env is not None]
     results = []
@@ -79,6 +82,78 @@ def cmd_perf_adapters(args: argparse.Namespace) -> int:
     return 1 if slow else 0
 
 
+def _parse_settings(pairs: list[str]) -> dict[str, object]:
+    """``KEY=VALUE`` pairs; values are JSON (numbers, true/false, lists), else plain strings."""
+    settings: dict[str, object] = {}
+    for pair in pairs:
+        key, sep, raw = pair.partition("=")
+        if not sep or not key:
+            raise ModbenchError(f"--set expects KEY=VALUE, got {pair!r}")
+        try:
+            settings[key] = json.loads(raw)
+        except json.JSONDecodeError:
+            settings[key] = raw
+        if isinstance(settings[key], list):
+            settings[key] = tuple(settings[key])  # type: ignore[arg-type]
+    return settings
+
+
+def cmd_train(args: argparse.Namespace) -> int:
+    import torch
+    from tqdm import tqdm
+
+    from modbench.agents import Budget, EvalPoint, make_agent
+    from modbench.provenance import provenance
+    from modbench.store import CONFIG_FILE, PROVENANCE_FILE, write_curve, write_json
+
+    torch.set_num_threads(args.threads)
+    spec = task_spec(args.task)
+    budget = Budget(
+        epochs=args.epochs, cycles=args.cycles, rollouts_per_cycle=args.rollouts_per_cycle,
+        updates_per_cycle=args.updates_per_cycle, test_episodes=args.test_episodes,
+        workers_equivalent=args.workers_equivalent, stop_at_success=args.stop_at_success,
+    )  # fmt: skip
+    try:
+        agent = make_agent(args.agent, device=args.device, **_parse_settings(args.set))
+    except TypeError as error:
+        raise ModbenchError(f"agent {args.agent!r}: bad setting ({error})") from None
+    safe_task = spec.id.replace("/", "_")
+    out = Path(args.out or f"results/train/{args.agent}-{safe_task}-seed{args.seed}")
+    config = {
+        "agent": args.agent, "settings": agent.settings(), "task": spec.id, "seed": args.seed,
+        "budget": dataclasses.asdict(budget), "threads": args.threads,
+    }  # fmt: skip
+    write_json(out / CONFIG_FILE, config)
+    write_json(out / PROVENANCE_FILE, provenance())
+    curve: list[EvalPoint] = []
+    with tqdm(total=budget.epochs + 1, desc=f"{args.agent} {spec.id} seed {args.seed}", unit="epoch") as bar:
+
+        def on_epoch(point: EvalPoint) -> None:
+            curve.append(point)
+            write_curve(out, curve)
+            bar.set_postfix(epoch=point.epoch, success=f"{point.success_rate:.2f}", steps=point.env_steps)
+            bar.update()
+
+        agent.train(spec.id, budget, args.seed, on_epoch)
+    last = curve[-1]
+    print(f"{out}: epoch {last.epoch}, test success {last.success_rate:.2f}, {last.wall_s:.0f} s")
+    return 0
+
+
+def _positive(value: str) -> int:
+    number = int(value)
+    if number < 1:
+        raise argparse.ArgumentTypeError(f"must be >= 1, got {number}")
+    return number
+
+
+def _non_negative(value: str) -> int:
+    number = int(value)
+    if number < 0:
+        raise argparse.ArgumentTypeError(f"must be >= 0, got {number}")
+    return number
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="modbench",
@@ -94,6 +169,39 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("task", help="task id, e.g. modbench/FetchPush-v0 (see 'modbench tasks')")
     p.add_argument("--seed", type=int, default=0, help="seed of the checks' episodes (default 0)")
     p.set_defaults(func=cmd_check)
+
+    p = sub.add_parser(
+        "train",
+        help="train one agent on one task and write its run directory",
+        description="Train one agent on one task with the thesis' epoch structure; writes config.json, "
+        "provenance.json and curve.csv (one row per epoch; epoch 0 is before training) to --out.",
+    )
+    p.add_argument("--agent", required=True, help="agent name, e.g. ddpg_her")
+    p.add_argument("--task", required=True, help="task id, e.g. modbench/FetchReach-v0")
+    p.add_argument("--epochs", type=_non_negative, default=10, help="training epochs (default 10)")
+    p.add_argument("--seed", type=_non_negative, default=0, help="seed (default 0)")
+    p.add_argument("--out", help="run directory (default results/train/AGENT-TASK-seedS)")
+    p.add_argument("--cycles", type=_positive, default=50, help="cycles per epoch (default 50; thesis 50)")
+    p.add_argument(
+        "--rollouts-per-cycle", type=_positive, default=2, help="episodes per cycle per worker (2)"
+    )
+    p.add_argument("--updates-per-cycle", type=_positive, default=40, help="updates per cycle (default 40)")
+    p.add_argument("--test-episodes", type=_positive, default=10, help="test episodes per epoch (default 10)")
+    p.add_argument(
+        "--workers-equivalent", type=_positive, default=1,
+        help="N-worker protocol of baselines HER: N x rollouts per cycle, N x batch_size (default 1)",
+    )  # fmt: skip
+    p.add_argument(
+        "--stop-at-success", type=float, metavar="RATE",
+        help="stop after the first epoch whose test success reaches RATE (default: run every epoch)",
+    )  # fmt: skip
+    p.add_argument("--device", default="cpu", help="torch device: cpu (default) or cuda")
+    p.add_argument("--threads", type=_positive, default=1, help="torch threads (default 1)")
+    p.add_argument(
+        "--set", action="append", default=[], metavar="KEY=VALUE",
+        help="agent setting, e.g. --set lr_actor=0.0005 (repeatable)",
+    )  # fmt: skip
+    p.set_defaults(func=cmd_train)
 
     perf = sub.add_parser("perf", help="speed measurements, printed side by side in one run")
     perf_sub = perf.add_subparsers(dest="what", required=True, metavar="WHAT")
@@ -115,10 +223,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         level=logging.INFO if args.verbose else logging.WARNING, format="%(levelname)s %(name)s: %(message)s"
     )
     _quiet_simulators()
-    from modbench.registry import load_builtin_tasks
+    from modbench.registry import load_builtin_agents, load_builtin_tasks
 
     try:
         load_builtin_tasks()
+        load_builtin_agents()
         return int(args.func(args))
     except ModbenchError as error:
         print(f"modbench: error: {error}", file=sys.stderr)

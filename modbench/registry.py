@@ -51,3 +51,8 @@ def make_task(task_id: str, **kwargs: Any) -> gymnasium.Env:
     """``gymnasium.make`` of a registered modbench task (with its TimeLimit)."""
     task_spec(task_id)
     return gymnasium.make(task_id, **kwargs)
+
+
+def load_builtin_agents() -> None:
+    """Import the bundled baseline agents (``modbench.baselines``) so that they register themselves."""
+    importlib.import_module("modbench.baselines")

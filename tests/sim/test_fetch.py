@@ -67,3 +67,25 @@ def test_sb3_sac_with_her_trains_on_modbench_fetch_reach():
     sample = buffer.sample(256)
     assert set(np.unique(sample.rewards.numpy())) <= {-1.0, 0.0}
     assert (sample.rewards.numpy() == 0.0).any()
+
+
+def test_perf_adapters_prints_the_side_by_side_table(capsys):
+    from modbench.cli import main
+
+    # a functional test of the command (the ratio itself is shown by running it, not asserted here)
+    main(
+        [
+            "perf",
+            "adapters",
+            "--task",
+            "modbench/FetchReach-v0",
+            "--steps",
+            "200",
+            "--chunks",
+            "2",
+            "--min-ratio",
+            "0",
+        ]
+    )
+    out = capsys.readouterr().out
+    assert "FetchReach-v4" in out and "ratio" in out

@@ -1,0 +1,68 @@
+"""``ddpg_her``: monolithic DDPG+HER from scratch, the thesis' baseline.
+
+One learner on the whole task: the task's observation and goal, the task's batched reward.
+The module graph is still followed during rollouts, only to report per-module success.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict
+from typing import Any
+
+import numpy as np
+
+from modbench.agents import Budget, EvalPoint, OnEpoch
+from modbench.ddpg import DDPGConfig, DDPGLearner
+from modbench.modules import Composer
+from modbench.registry import make_task, task_spec
+from modbench.replay import Segment
+from modbench.training import Episode, train_loop
+
+
+class MonolithicController:
+    def __init__(self, learner: DDPGLearner) -> None:
+        self.learners = [learner]
+
+    def act(self, obs: dict[str, np.ndarray], active: int, rng: np.random.Generator | None) -> np.ndarray:
+        return self.learners[0].policy.act(obs["observation"], obs["desired_goal"], rng)
+
+    def segments(self, episode: Episode) -> list[tuple[int, Segment]]:
+        segment = Segment(
+            episode.observations, episode.achieved_goals, episode.desired_goals[:-1], episode.actions
+        )
+        return [(0, segment)]
+
+
+class DDPGHerAgent:
+    def __init__(self, device: str = "cpu", **config: Any) -> None:
+        self.device = device
+        self.config = DDPGConfig(**config)
+
+    def settings(self) -> dict[str, Any]:
+        return {"device": self.device, **asdict(self.config)}
+
+    def train(
+        self, task_id: str, budget: Budget, seed: int, on_epoch: OnEpoch | None = None
+    ) -> list[EvalPoint]:
+        spec = task_spec(task_id)
+        env, eval_env = make_task(task_id), make_task(task_id)
+        goal_env: Any = env.unwrapped
+        obs_space: Any = env.observation_space
+        learner = DDPGLearner(
+            obs_dim=obs_space["observation"].shape[0],
+            goal_dim=obs_space["desired_goal"].shape[0],
+            action_dim=env.action_space.shape[0],  # type: ignore[index]
+            max_length=spec.max_episode_steps,
+            reward_fn=lambda achieved, desired: goal_env.compute_reward(achieved, desired, None),
+            config=self.config,
+            seed=seed,
+            device=self.device,
+        )
+        batch = self.config.batch_size * budget.workers_equivalent
+        try:
+            return train_loop(
+                env, eval_env, Composer(spec), MonolithicController(learner), budget, seed, batch, on_epoch
+            )
+        finally:
+            env.close()
+            eval_env.close()

@@ -1,0 +1,101 @@
+"""Agents: what the runner trains. A small protocol, a training budget, and the curve records.
+
+Agents register themselves here by name (``register_agent``); the bundled baselines do so when
+``modbench.baselines`` is imported (``modbench.registry.load_builtin_agents``).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field
+from typing import Any, Protocol
+
+from modbench.errors import ModbenchError, UnknownNameError
+
+
+@dataclass(frozen=True)
+class Budget:
+    """The epoch structure of the thesis protocol (section 5.1) and of baselines HER.
+
+    An epoch is ``cycles`` cycles; a cycle collects ``rollouts_per_cycle * workers_equivalent``
+    episodes, then makes ``updates_per_cycle`` updates on batches of
+    ``batch_size * workers_equivalent`` samples (the gradient N MPI workers would average), then
+    moves the target networks. After every epoch, ``test_episodes`` deterministic episodes are
+    evaluated; epoch 0 is an evaluation before any training.
+    """
+
+    epochs: int = 50
+    cycles: int = 50
+    rollouts_per_cycle: int = 2
+    updates_per_cycle: int = 40
+    test_episodes: int = 10
+    workers_equivalent: int = 1
+    stop_at_success: float | None = None  # stop after the first epoch whose test success reaches it
+
+    def __post_init__(self) -> None:
+        if self.stop_at_success is not None and not 0.0 <= self.stop_at_success <= 1.0:
+            raise ModbenchError(f"budget: stop_at_success must lie in [0, 1], got {self.stop_at_success}")
+        for name, value in asdict(self).items():
+            if name == "stop_at_success":
+                continue
+            minimum = 0 if name == "epochs" else 1
+            if not isinstance(value, int) or value < minimum:
+                raise ModbenchError(f"budget: {name} must be an integer >= {minimum}, got {value!r}")
+
+    @property
+    def episodes_per_cycle(self) -> int:
+        return self.rollouts_per_cycle * self.workers_equivalent
+
+
+@dataclass(frozen=True)
+class EvalPoint:
+    """One evaluation of the curve. ``epoch`` 0 is before training; steps and seconds are cumulative."""
+
+    epoch: int
+    env_steps: int
+    updates: int
+    wall_s: float
+    success_rate: float
+    mean_return: float
+    module_success: dict[str, float] = field(default_factory=dict)
+
+    def row(self) -> dict[str, Any]:
+        """A flat table row: module success rates as ``success/<module>`` columns."""
+        out = {k: v for k, v in asdict(self).items() if k != "module_success"}
+        out.update({f"success/{m}": v for m, v in self.module_success.items()})
+        return out
+
+
+OnEpoch = Callable[[EvalPoint], None]
+
+
+class Agent(Protocol):
+    """Trains on one task from its own initialization and reports an ``EvalPoint`` per epoch."""
+
+    def train(
+        self, task_id: str, budget: Budget, seed: int, on_epoch: OnEpoch | None = None
+    ) -> list[EvalPoint]: ...
+
+    def settings(self) -> dict[str, Any]:
+        """The agent's resolved settings, recorded with every run."""
+        ...
+
+
+AgentFactory = Callable[..., Agent]
+_AGENTS: dict[str, AgentFactory] = {}
+
+
+def register_agent(name: str, factory: AgentFactory) -> None:
+    _AGENTS[name] = factory
+
+
+def agent_names() -> list[str]:
+    return sorted(_AGENTS)
+
+
+def make_agent(name: str, **settings: Any) -> Agent:
+    try:
+        factory = _AGENTS[name]
+    except KeyError:
+        raise UnknownNameError("agent", name, agent_names()) from None
+    return factory(**settings)

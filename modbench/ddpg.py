@@ -1,0 +1,211 @@
+"""The one DDPG+HER learner every agent trains with, faithful to OpenAI baselines HER.
+
+What acts (``Policy``: observation/goal normalizers and the actor; what a module repository
+stores and transfers) is separate from what learns (``DDPGLearner``: critic, target networks,
+optimizers and the HER replay buffer).
+
+Baselines details kept: observations and goals clipped to +-clip_obs, then normalized with
+running statistics updated from HER-relabelled samples of each stored batch of episodes;
+Xavier-uniform initialization with zero biases (TensorFlow's dense default); actor
+``max_u * tanh``; critic input ``[o, g, u / max_u]``; target ``r + gamma Q'(o', g, pi'(o', g))``
+clipped to ``[-1/(1-gamma), 0]``; actor loss ``-Q(o, g, pi) + action_l2 * mean((pi/max_u)^2)``
+with the actor's gradient taken against the critic before its update; Adam; target networks
+moved by Polyak averaging once per cycle; exploration ``pi + noise_eps * N(0, 1)``, clipped,
+replaced by a uniform random action with probability random_eps.
+"""
+
+from __future__ import annotations
+
+import copy
+from dataclasses import dataclass, fields
+
+import numpy as np
+import torch
+from torch import nn
+
+from modbench.errors import ModbenchError
+from modbench.normalizer import Normalizer
+from modbench.replay import Batch, HERBuffer, RewardFn, Segment
+
+
+@dataclass(frozen=True)
+class DDPGConfig:
+    """Hyper-parameters; defaults are OpenAI baselines HER's (``baselines/her/experiment/config.py``)."""
+
+    hidden: tuple[int, ...] = (256, 256, 256)
+    lr_actor: float = 1e-3
+    lr_critic: float = 1e-3
+    polyak: float = 0.95
+    action_l2: float = 1.0
+    clip_obs: float = 200.0
+    norm_eps: float = 0.01
+    norm_clip: float = 5.0
+    batch_size: int = 256
+    buffer_size: int = 1_000_000
+    replay_k: int = 4
+    random_eps: float = 0.3
+    noise_eps: float = 0.2
+    max_u: float = 1.0
+    gamma: float | None = None  # None: 1 - 1/T for episode length T
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            value = getattr(self, f.name)
+            if f.name == "hidden":
+                if not value or any(h <= 0 for h in value):
+                    raise ModbenchError(f"ddpg config: hidden must be positive layer sizes, got {value}")
+            elif value is not None and value < 0:
+                raise ModbenchError(f"ddpg config: {f.name} must be >= 0, got {value}")
+        if self.batch_size < 1 or self.buffer_size < 1:
+            raise ModbenchError("ddpg config: batch_size and buffer_size must be >= 1")
+        if not 0.0 <= self.polyak <= 1.0 or not 0.0 <= self.random_eps <= 1.0:
+            raise ModbenchError("ddpg config: polyak and random_eps must lie in [0, 1]")
+
+
+def mlp(sizes: list[int], out_activation: nn.Module | None = None) -> nn.Sequential:
+    layers: list[nn.Module] = []
+    for i in range(len(sizes) - 1):
+        linear = nn.Linear(sizes[i], sizes[i + 1])
+        nn.init.xavier_uniform_(linear.weight)
+        nn.init.zeros_(linear.bias)
+        layers.append(linear)
+        if i < len(sizes) - 2:
+            layers.append(nn.ReLU())
+    if out_activation is not None:
+        layers.append(out_activation)
+    return nn.Sequential(*layers)
+
+
+class Policy:
+    """What acts: normalizers and the deterministic actor ``pi(o, g)`` (what transfers)."""
+
+    def __init__(self, obs_dim: int, goal_dim: int, action_dim: int, config: DDPGConfig, device: str) -> None:
+        self.obs_dim, self.goal_dim, self.action_dim = obs_dim, goal_dim, action_dim
+        self.config = config
+        self.device = torch.device(device)
+        self.obs_norm = Normalizer(obs_dim, config.norm_eps, config.norm_clip)
+        self.goal_norm = Normalizer(goal_dim, config.norm_eps, config.norm_clip)
+        self.actor = mlp([obs_dim + goal_dim, *config.hidden, action_dim], nn.Tanh()).to(self.device)
+
+    def inputs(self, obs: np.ndarray, goals: np.ndarray) -> torch.Tensor:
+        """Clipped, normalized ``[o, g]`` as a float32 tensor: ``(n, obs_dim), (n, goal_dim) -> (n, d)``."""
+        clip = self.config.clip_obs
+        o = self.obs_norm.normalize(np.clip(obs, -clip, clip))
+        g = self.goal_norm.normalize(np.clip(goals, -clip, clip))
+        return torch.from_numpy(np.concatenate([o, g], axis=-1)).to(self.device)
+
+    @torch.no_grad()
+    def act(self, obs: np.ndarray, goal: np.ndarray, rng: np.random.Generator | None = None) -> np.ndarray:
+        """Action for one observation; with ``rng``, the exploration noise of baselines HER."""
+        u = self.config.max_u * self.actor(self.inputs(obs[None], goal[None]))[0].cpu().numpy()
+        if rng is not None:
+            max_u = self.config.max_u
+            u = np.clip(u + self.config.noise_eps * max_u * rng.standard_normal(u.shape), -max_u, max_u)
+            if rng.random() < self.config.random_eps:
+                u = rng.uniform(-max_u, max_u, u.shape)
+        return u.astype(np.float32)
+
+
+class DDPGLearner:
+    """What learns: critic, targets, optimizers and replay for one policy (a task or a module).
+
+    ``reward_fn(achieved, desired)`` is the batched reward of the goals the policy pursues;
+    ``max_length`` the longest episode or segment it will be given.
+    """
+
+    def __init__(
+        self,
+        obs_dim: int,
+        goal_dim: int,
+        action_dim: int,
+        max_length: int,
+        reward_fn: RewardFn,
+        config: DDPGConfig,
+        seed: int,
+        device: str = "cpu",
+        gamma: float | None = None,
+    ) -> None:
+        if device.startswith("cuda") and not torch.cuda.is_available():
+            raise ModbenchError(
+                f"device {device!r} was asked for but CUDA is not available; use --device cpu"
+            )
+        self.config = config
+        self.gamma = config.gamma if config.gamma is not None else (gamma or 1.0 - 1.0 / max_length)
+        self.clip_return = 1.0 / (1.0 - self.gamma)
+        self.rng = np.random.default_rng(seed)
+        torch.manual_seed(seed)
+        self.policy = Policy(obs_dim, goal_dim, action_dim, config, device)
+        self.device = self.policy.device
+        self.critic = mlp([obs_dim + goal_dim + action_dim, *config.hidden, 1]).to(self.device)
+        self.target_actor = copy.deepcopy(self.policy.actor)
+        self.target_critic = copy.deepcopy(self.critic)
+        for p in (*self.target_actor.parameters(), *self.target_critic.parameters()):
+            p.requires_grad_(False)
+        # fused Adam: the same update rule in one kernel per step (about 10% faster here)
+        self.actor_optimizer = torch.optim.Adam(
+            self.policy.actor.parameters(), lr=config.lr_actor, fused=True
+        )
+        self.critic_optimizer = torch.optim.Adam(self.critic.parameters(), lr=config.lr_critic, fused=True)
+        self.buffer = HERBuffer(
+            obs_dim, goal_dim, action_dim, max_length, config.buffer_size, reward_fn, config.replay_k
+        )
+
+    def store(self, segments: list[Segment]) -> None:
+        """Store a batch of episodes/segments, then update the normalizers from HER samples of them."""
+        if not segments:
+            return
+        for segment in segments:
+            self.buffer.store(segment)
+        # baselines: normalizer statistics from as many HER-relabelled samples as the batch has steps
+        fresh = HERBuffer(
+            self.policy.obs_dim, self.policy.goal_dim, self.policy.action_dim,
+            self.buffer.max_length, self.buffer.max_length * len(segments),
+            self.buffer.reward_fn, self.config.replay_k,
+        )  # fmt: skip
+        for segment in segments:
+            fresh.store(segment)
+        sample = fresh.sample(sum(len(s) for s in segments), self.rng)
+        clip = self.config.clip_obs
+        self.policy.obs_norm.update(np.clip(sample.obs, -clip, clip))
+        self.policy.goal_norm.update(np.clip(sample.goals, -clip, clip))
+        self.policy.obs_norm.recompute()
+        self.policy.goal_norm.recompute()
+
+    def sample(self, batch_size: int | None = None) -> Batch:
+        return self.buffer.sample(batch_size or self.config.batch_size, self.rng)
+
+    def update(self, batch_size: int | None = None) -> tuple[float, float]:
+        """One gradient step of actor and critic on a fresh HER batch; returns (critic, actor) loss."""
+        return self.update_on(self.sample(batch_size))
+
+    def update_on(self, batch: Batch) -> tuple[float, float]:
+        max_u = self.config.max_u
+        x = self.policy.inputs(batch.obs, batch.goals)
+        x_next = self.policy.inputs(batch.next_obs, batch.goals)
+        u = torch.from_numpy(batch.actions / max_u).to(self.device)
+        r = torch.from_numpy(batch.rewards).to(self.device).unsqueeze(1)
+        with torch.no_grad():
+            next_u = self.target_actor(x_next)
+            q_next = self.target_critic(torch.cat([x_next, next_u], dim=1))
+            target = torch.clamp(r + self.gamma * q_next, -self.clip_return, 0.0)
+        critic_loss = (self.critic(torch.cat([x, u], dim=1)) - target).pow(2).mean()
+        pi = self.policy.actor(x)
+        actor_loss = -self.critic(torch.cat([x, pi], dim=1)).mean() + self.config.action_l2 * pi.pow(2).mean()
+        # both gradients against the critic as it was before this step, as baselines computes them
+        actor_params = list(self.policy.actor.parameters())
+        actor_grads = torch.autograd.grad(actor_loss, actor_params)
+        self.critic_optimizer.zero_grad(set_to_none=True)
+        critic_loss.backward()
+        for p, grad in zip(actor_params, actor_grads, strict=True):
+            p.grad = grad
+        self.critic_optimizer.step()
+        self.actor_optimizer.step()
+        return float(critic_loss.detach()), float(actor_loss.detach())
+
+    @torch.no_grad()
+    def update_targets(self) -> None:
+        """Polyak averaging: ``target <- polyak * target + (1 - polyak) * main``."""
+        polyak = self.config.polyak
+        for net, target in ((self.policy.actor, self.target_actor), (self.critic, self.target_critic)):
+            for p, tp in zip(net.parameters(), target.parameters(), strict=True):
+                tp.mul_(polyak).add_(p, alpha=1.0 - polyak)

@@ -1,0 +1,163 @@
+"""The training loop shared by every agent built on the DDPG+HER learner.
+
+A ``Controller`` decides the action at each step and turns each finished episode into segments
+for its learners: the monolithic DDPG+HER agent has one learner fed whole episodes; M-DDPG one
+learner per module, each fed the segments in which its module acted. The loop itself — collect,
+store, update, move targets, evaluate — is written once, here.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from typing import Any, Protocol
+
+import gymnasium
+import numpy as np
+
+from modbench.agents import Budget, EvalPoint, OnEpoch
+from modbench.ddpg import DDPGLearner
+from modbench.errors import ModbenchError
+from modbench.modules import Composer
+from modbench.replay import Segment
+
+
+@dataclass(frozen=True)
+class Episode:
+    """One rollout of T steps: observations[t] precede actions[t]; active[t] is the module acting on it."""
+
+    observations: np.ndarray  # (T+1, obs_dim), the task's canonical observation
+    achieved_goals: np.ndarray  # (T+1, 3)
+    desired_goals: np.ndarray  # (T+1, 3)
+    actions: np.ndarray  # (T, 4)
+    active: np.ndarray  # (T+1,) int, composer's active module after each observation
+    rewards: np.ndarray  # (T,)
+    success: bool  # info["is_success"] at the last step
+
+    def __len__(self) -> int:
+        return int(self.actions.shape[0])
+
+
+class Controller(Protocol):
+    learners: list[DDPGLearner]
+
+    def act(self, obs: dict[str, np.ndarray], active: int, rng: np.random.Generator | None) -> np.ndarray:
+        """The action for ``obs`` while module ``active`` is in control; explore when ``rng`` is given."""
+        ...
+
+    def segments(self, episode: Episode) -> list[tuple[int, Segment]]:
+        """(learner index, segment) pairs to store from a finished episode."""
+        ...
+
+
+def run_episode(
+    env: gymnasium.Env,
+    composer: Composer,
+    controller: Controller,
+    rng: np.random.Generator | None,
+    seed: int | None = None,
+) -> Episode:
+    obs, _ = env.reset(seed=seed)
+    observations, achieved, desired = [obs["observation"]], [obs["achieved_goal"]], [obs["desired_goal"]]
+    active = [composer.reset(obs["observation"], obs["desired_goal"])]
+    actions, rewards = [], []
+    info: dict[str, Any] = {}
+    while True:
+        action = controller.act(obs, active[-1], rng)
+        obs, reward, terminated, truncated, info = env.step(action)
+        actions.append(action)
+        rewards.append(reward)
+        observations.append(obs["observation"])
+        achieved.append(obs["achieved_goal"])
+        desired.append(obs["desired_goal"])
+        active.append(composer.step(obs["observation"], obs["desired_goal"]))
+        if terminated or truncated:
+            break
+    return Episode(
+        np.asarray(observations), np.asarray(achieved), np.asarray(desired), np.asarray(actions),
+        np.asarray(active), np.asarray(rewards, dtype=np.float64), bool(info.get("is_success", False)),
+    )  # fmt: skip
+
+
+def module_successes(episode: Episode, module_names: tuple[str, ...]) -> dict[str, bool]:
+    """A module succeeded if it handed control on; the last module if the task succeeded."""
+    reached = int(episode.active.max())
+    out = {name: reached > i for i, name in enumerate(module_names[:-1])}
+    out[module_names[-1]] = episode.success
+    return out
+
+
+def evaluate(
+    env: gymnasium.Env, composer: Composer, controller: Controller, episodes: int
+) -> tuple[float, float, dict[str, float]]:
+    """Deterministic test episodes: (success rate, mean return, per-module success rates)."""
+    names = composer.task.module_names
+    results = [run_episode(env, composer, controller, rng=None) for _ in range(episodes)]
+    module = {n: float(np.mean([module_successes(e, names)[n] for e in results])) for n in names}
+    return (
+        float(np.mean([e.success for e in results])),
+        float(np.mean([e.rewards.sum() for e in results])),
+        module,
+    )
+
+
+def check_finite(learner_losses: list[tuple[float, float]], epoch: int) -> None:
+    for critic, actor in learner_losses:
+        if not (np.isfinite(critic) and np.isfinite(actor)):
+            raise ModbenchError(
+                f"training diverged in epoch {epoch}: critic loss {critic}, actor loss {actor} "
+                "(lower the learning rates or check the task's rewards)"
+            )
+
+
+def train_loop(
+    env: gymnasium.Env,
+    eval_env: gymnasium.Env,
+    composer: Composer,
+    controller: Controller,
+    budget: Budget,
+    seed: int,
+    batch_size: int,
+    on_epoch: OnEpoch | None = None,
+) -> list[EvalPoint]:
+    """Epochs of (collect, store, update, move targets) cycles, each followed by an evaluation."""
+    explore_rng = np.random.default_rng(np.random.SeedSequence([seed, 1]))
+    env.reset(seed=seed)
+    env.action_space.seed(seed)
+    eval_env.reset(seed=seed + 1_000_003)
+    start = time.perf_counter()
+    env_steps = updates = 0
+
+    def record(epoch: int) -> EvalPoint:
+        success, ret, module = evaluate(eval_env, composer, controller, budget.test_episodes)
+        point = EvalPoint(epoch, env_steps, updates, time.perf_counter() - start, success, ret, module)
+        if on_epoch is not None:
+            on_epoch(point)
+        return point
+
+    curve = [record(0)]
+    for epoch in range(1, budget.epochs + 1):
+        for _ in range(budget.cycles):
+            episodes = [
+                run_episode(env, composer, controller, explore_rng) for _ in range(budget.episodes_per_cycle)
+            ]
+            env_steps += sum(len(e) for e in episodes)
+            stored: list[list[Segment]] = [[] for _ in controller.learners]
+            for episode in episodes:
+                for index, segment in controller.segments(episode):
+                    stored[index].append(segment)
+            for learner, segments in zip(controller.learners, stored, strict=True):
+                learner.store(segments)
+            losses = []
+            for _ in range(budget.updates_per_cycle):
+                for learner in controller.learners:
+                    if learner.buffer.stored:
+                        losses.append(learner.update(batch_size))
+                updates += 1
+            check_finite(losses[-len(controller.learners) :], epoch)
+            for learner in controller.learners:
+                learner.update_targets()
+        curve.append(record(epoch))
+        if budget.stop_at_success is not None and curve[-1].success_rate >= budget.stop_at_success:
+            break
+    return curve
