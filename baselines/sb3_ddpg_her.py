@@ -73,7 +73,9 @@ class SB3DDPGHerAgent:
             learning_rate=1e-3, buffer_size=1_000_000, batch_size=256 * budget.workers_equivalent,
             tau=self.tau, gamma=1.0 - 1.0 / horizon,
             train_freq=(episodes_per_cycle, "episode"), gradient_steps=budget.updates_per_cycle,
-            learning_starts=episodes_per_cycle * horizon,
+            # SB3 trains once num_timesteps > learning_starts: this makes the first updates follow
+            # the first cycle's episodes, as in baselines
+            learning_starts=episodes_per_cycle * horizon - 1,
             action_noise=NormalActionNoise(np.zeros(4), self.noise_std * np.ones(4)),
             policy_kwargs={"net_arch": {"pi": [self.hidden] * 3, "qf": [self.hidden] * 3}},
             seed=seed, device=self.device, verbose=0,

@@ -10,6 +10,7 @@ import os
 import sys
 import warnings
 from collections.abc import Sequence
+from typing import NoReturn
 from pathlib import Path
 
 from modbench.errors import ModbenchError
@@ -80,6 +81,39 @@ def cmd_perf_adapters(args: argparse.Namespace) -> int:
     verdict = "FAIL: " + ", ".join(slow) if slow else "all adapters"
     print(f"{verdict} at adapter/raw >= {args.min_ratio}")
     return 1 if slow else 0
+
+
+def cmd_perf_learner(args: argparse.Namespace) -> int:
+    import torch
+
+    from modbench.perf import peak_memory_mb, training_throughput, update_cost
+
+    torch.set_num_threads(args.threads)
+    print(f"torch threads: {args.threads}; timings side by side, alternating chunks", flush=True)
+    ms = update_cost(calls=args.calls)
+    ours, bare = ms["modbench learner.update"], ms["bare PyTorch update"]
+    print("per update (3x256 actor+critic, batch 256, FetchPush shapes):")
+    print(f"  modbench learner.update (HER sampling + normalization + update)  {ours:7.2f} ms")
+    print(f"  bare PyTorch update of the same networks and batch (floor)        {bare:7.2f} ms")
+    update_ok = ours / bare <= 1.05
+    print(
+        f"  ratio learner / floor = {ours / bare:.3f}  ({'ok' if update_ok else 'FAIL'}: <= 1.05)", flush=True
+    )
+    steps = training_throughput(args.task, cycles=args.cycles, rounds=args.rounds)
+    loop_ratio = steps["ddpg_her"] / steps["sb3_ddpg_her"]
+    print(
+        f"training loop on {args.task} ({args.cycles} cycles x 100 steps + 40 updates, {args.rounds} rounds):"
+    )
+    print(f"  modbench ddpg_her   {steps['ddpg_her']:7.1f} env steps/s")
+    print(f"  SB3 DDPG + HER      {steps['sb3_ddpg_her']:7.1f} env steps/s")
+    loop_ok = loop_ratio >= 1.25
+    print(f"  ratio modbench / SB3 = {loop_ratio:.2f}  ({'ok' if loop_ok else 'FAIL'}: >= 1.25)", flush=True)
+    memory = peak_memory_mb(args.task)
+    print(
+        f"memory, ddpg_her with a 1e6-transition buffer: peak RSS {memory['peak_rss_mb']:.0f} MB after "
+        f"{2 * 100} episodes; the buffer's arrays hold {memory['buffer_allocated_mb']:.0f} MB when full"
+    )
+    return 0 if update_ok and loop_ok else 1
 
 
 def _parse_settings(pairs: list[str]) -> dict[str, object]:
@@ -154,13 +188,20 @@ def _non_negative(value: str) -> int:
     return number
 
 
+class _Parser(argparse.ArgumentParser):
+    """Usage errors as one line (plus where to get help) and exit code 2."""
+
+    def error(self, message: str) -> NoReturn:
+        self.exit(EXIT_USAGE, f"{self.prog}: error: {message} (see '{self.prog} --help')\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = _Parser(
         prog="modbench",
         description="Benchmark suite for modular transfer RL on robot arms (M-DDPG and baselines).",
     )
     parser.add_argument("-v", "--verbose", action="store_true", help="log at INFO level")
-    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND", parser_class=_Parser)
 
     p = sub.add_parser("tasks", help="list every registered task with its simulator and modules")
     p.set_defaults(func=cmd_tasks)
@@ -204,7 +245,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_train)
 
     perf = sub.add_parser("perf", help="speed measurements, printed side by side in one run")
-    perf_sub = perf.add_subparsers(dest="what", required=True, metavar="WHAT")
+    perf_sub = perf.add_subparsers(dest="what", required=True, metavar="WHAT", parser_class=_Parser)
     p = perf_sub.add_parser("adapters", help="steps/s of each adapter vs the raw simulator env it wraps")
     p.add_argument(
         "--task", action="append", help="task id (repeatable; default: every adapter with a raw env)"
@@ -213,6 +254,15 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--chunks", type=int, default=10, help="alternating chunks the steps are split into")
     p.add_argument("--min-ratio", type=float, default=0.95, help="fail below this adapter/raw ratio")
     p.set_defaults(func=cmd_perf_adapters)
+    p = perf_sub.add_parser(
+        "learner", help="learner update vs the bare-PyTorch floor; training loop vs SB3; memory"
+    )
+    p.add_argument("--task", default="modbench/FetchPush-v0", help="task of the training-loop comparison")
+    p.add_argument("--calls", type=_positive, default=400, help="updates timed per candidate (default 400)")
+    p.add_argument("--cycles", type=_positive, default=5, help="cycles per training-loop round (default 5)")
+    p.add_argument("--rounds", type=_positive, default=2, help="alternating rounds per agent (default 2)")
+    p.add_argument("--threads", type=_positive, default=1, help="torch threads (default 1)")
+    p.set_defaults(func=cmd_perf_learner)
     return parser
 
 

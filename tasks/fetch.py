@@ -80,6 +80,61 @@ FETCH_TASKS: dict[str, TaskSpec] = {
 }
 
 
+class _FastObservations:
+    """Fetch's ``generate_mujoco_observations`` with MuJoCo ids looked up once, not per call.
+
+    gymnasium-robotics looks every site and joint up by name at every step (about a third of a
+    step's time) and gathers all 15 robot joints to keep the last two (the fingers). This
+    computes the same values with the same MuJoCo calls, in the same order, so observations are
+    bit-identical (``tests/sim/test_fetch.py`` checks it against the raw environment).
+    """
+
+    def __init__(self, env: Any) -> None:
+        import mujoco
+
+        self._mujoco = mujoco
+        self.env = env
+        model = env.model
+        site = mujoco.mjtObj.mjOBJ_SITE
+        self.grip = mujoco.mj_name2id(model, site, "robot0:grip")
+        self.obj = mujoco.mj_name2id(model, site, "object0") if env.has_object else -1
+        robot = [n for n in env._model_names.joint_names if n.startswith("robot")]
+        ids = [mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, n) for n in robot[-2:]]
+        self.finger_qpos = np.array([model.jnt_qposadr[i] for i in ids])
+        self.finger_qvel = np.array([model.jnt_dofadr[i] for i in ids])
+
+    def _jac(self, site_id: int, rotational: bool) -> np.ndarray:
+        jac = np.zeros((3, self.env.model.nv))
+        if rotational:
+            self._mujoco.mj_jacSite(self.env.model, self.env.data, None, jac, site_id)
+        else:
+            self._mujoco.mj_jacSite(self.env.model, self.env.data, jac, None, site_id)
+        return jac
+
+    def __call__(self) -> tuple[np.ndarray, ...]:
+        from gymnasium_robotics.utils import rotations
+
+        env, data = self.env, self.env.data
+        dt = env.n_substeps * env.model.opt.timestep
+        grip_pos = data.site_xpos[self.grip]
+        grip_velp = (self._jac(self.grip, False) @ data.qvel) * dt
+        if self.obj >= 0:
+            object_pos = data.site_xpos[self.obj]
+            object_rot = rotations.mat2euler(data.site_xmat[self.obj].reshape(3, 3))
+            object_velp = (self._jac(self.obj, False) @ data.qvel) * dt
+            object_velr = (self._jac(self.obj, True) @ data.qvel) * dt
+            object_rel_pos = object_pos - grip_pos
+            object_velp -= grip_velp
+        else:
+            object_pos = object_rot = object_velp = object_velr = object_rel_pos = np.zeros(0)
+        gripper_state = data.qpos[self.finger_qpos]
+        gripper_vel = data.qvel[self.finger_qvel] * dt
+        return (
+            grip_pos, object_pos, object_rel_pos, gripper_state, object_rot,
+            object_velp, object_velr, grip_velp, gripper_vel,
+        )  # fmt: skip
+
+
 class FetchTask(GoalTask):
     """One Fetch task; ``task`` is a key of ``FETCH_TASKS``; ``spec`` replaces its default spec."""
 
@@ -92,6 +147,7 @@ class FetchTask(GoalTask):
         reference = self.task_spec.reference_env
         assert reference is not None
         self._env: Any = gymnasium.make(reference, render_mode=render_mode).unwrapped
+        self._env.generate_mujoco_observations = _FastObservations(self._env)
         self.render_mode = render_mode
         self.observation_space = self._env.observation_space
         self.action_space = self._env.action_space

@@ -2,6 +2,7 @@ import pathlib
 
 import pytest
 
+import modbench.baselines  # noqa: F401  (registers every agent)
 import modbench.tasks  # noqa: F401  (registers every task)
 
 SIM_DIR = pathlib.Path(__file__).parent / "sim"

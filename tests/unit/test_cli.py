@@ -1,5 +1,8 @@
+import json
 import subprocess
 import sys
+
+import pytest
 
 from modbench.cli import main
 
@@ -49,3 +52,45 @@ def test_unknown_task_is_one_line_and_exit_2():
 
 def test_unknown_command_exits_2():
     assert _run("frobnicate").returncode == 2
+
+
+def test_train_writes_config_provenance_and_curve(tmp_path):
+    out = tmp_path / "run"
+    result = _run(
+        "train", "--agent", "ddpg_her", "--task", "modbench/ToyReach-v0", "--epochs", "1", "--cycles", "1",
+        "--updates-per-cycle", "2", "--test-episodes", "2", "--seed", "3", "--out", str(out),
+        "--set", "hidden=[16, 16]",
+    )  # fmt: skip
+    assert result.returncode == 0, result.stderr
+    config = json.loads((out / "config.json").read_text())
+    assert config["seed"] == 3 and config["settings"]["hidden"] == [16, 16]
+    assert json.loads((out / "provenance.json").read_text())["packages"]["torch"].startswith("2.13.0")
+    lines = (out / "curve.csv").read_text().splitlines()
+    assert lines[0].startswith("epoch,env_steps,updates,wall_s,success_rate,mean_return,success/reach")
+    assert len(lines) == 3  # header, epoch 0 (before training), epoch 1
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (["--agent", "ddgp_her"], "unknown agent 'ddgp_her'"),
+        (["--task", "modbench/Nope-v0"], "unknown task"),
+        (["--cycles", "0"], "must be >= 1"),
+        (["--epochs", "-3"], "must be >= 0"),
+        (["--set", "polyak=1.5"], "polyak"),
+        (["--set", "learning_rat=0.1"], "bad setting"),
+        (["--set", "oops"], "KEY=VALUE"),
+    ],
+)
+def test_train_bad_input_is_one_line_and_exit_2(tmp_path, args, message):
+    base = {
+        "--agent": "ddpg_her",
+        "--task": "modbench/ToyReach-v0",
+        "--epochs": "1",
+        "--out": str(tmp_path / "r"),
+    }
+    argv = [part for flag, value in base.items() if flag not in args for part in (flag, value)]
+    result = _run("train", *argv, *args)
+    assert result.returncode == 2, result.stderr
+    assert message in result.stderr
+    assert len(result.stderr.strip().splitlines()) == 1, result.stderr
