@@ -10,8 +10,8 @@ import os
 import sys
 import warnings
 from collections.abc import Sequence
-from typing import NoReturn
 from pathlib import Path
+from typing import NoReturn
 
 from modbench.errors import ModbenchError
 from modbench.registry import task_spec

@@ -146,8 +146,9 @@ class FetchTask(GoalTask):
 
         reference = self.task_spec.reference_env
         assert reference is not None
-        self._env: Any = gymnasium.make(reference, render_mode=render_mode).unwrapped
-        self._env.generate_mujoco_observations = _FastObservations(self._env)
+        raw: Any = gymnasium.make(reference, render_mode=render_mode).unwrapped
+        raw.generate_mujoco_observations = _FastObservations(raw)
+        self._env = raw
         self.render_mode = render_mode
         self.observation_space = self._env.observation_space
         self.action_space = self._env.action_space
