@@ -32,3 +32,21 @@ benchmark: install
 
 clean:
 	rm -rf $(VENV) build dist *.egg-info .pytest_cache .mypy_cache .ruff_cache
+
+# --- fidelity of the DDPG+HER learner (issue 3); results committed under reports/reference/fidelity
+FIDELITY := reports/reference/fidelity
+.PHONY: fidelity-reach fidelity-push fidelity-summary
+fidelity-reach: install
+	for seed in 0 1 2; do for agent in ddpg_her sb3_ddpg_her; do \
+	  $(BIN)/modbench train --agent $$agent --task modbench/FetchReach-v0 --epochs 2 --cycles 10 \
+	    --seed $$seed --out $(FIDELITY)/reach/$$agent-seed$$seed || exit 1; done; done
+
+fidelity-push: install
+	for seed in 0 1; do \
+	  $(BIN)/modbench train --agent ddpg_her --task modbench/FetchPush-v0 --epochs 100 --stop-at-success 0.5 \
+	    --seed $$seed --out $(FIDELITY)/push/ddpg_her-seed$$seed || exit 1; \
+	  $(BIN)/modbench train --agent sb3_ddpg_her --task modbench/FetchPush-v0 --epochs 20 \
+	    --seed $$seed --out $(FIDELITY)/push/sb3_ddpg_her-seed$$seed || exit 1; done
+
+fidelity-summary: install
+	$(BIN)/modbench fidelity $(FIDELITY)

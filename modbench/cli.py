@@ -116,6 +116,17 @@ def cmd_perf_learner(args: argparse.Namespace) -> int:
     return 0 if update_ok and loop_ok else 1
 
 
+def cmd_fidelity(args: argparse.Namespace) -> int:
+    from modbench.fidelity import markdown, write_summary
+
+    root = Path(args.folder)
+    if not root.is_dir():
+        raise ModbenchError(f"{root} is not a folder of run directories")
+    print(markdown(write_summary(root)))
+    print(f"wrote {root / 'summary.json'} and {root / 'summary.md'}")
+    return 0
+
+
 def _parse_settings(pairs: list[str]) -> dict[str, object]:
     """``KEY=VALUE`` pairs; values are JSON (numbers, true/false, lists), else plain strings."""
     settings: dict[str, object] = {}
@@ -243,6 +254,12 @@ def build_parser() -> argparse.ArgumentParser:
         help="agent setting, e.g. --set lr_actor=0.0005 (repeatable)",
     )  # fmt: skip
     p.set_defaults(func=cmd_train)
+
+    p = sub.add_parser(
+        "fidelity", help="compare ddpg_her with SB3 DDPG+HER over the run directories in a folder"
+    )
+    p.add_argument("folder", help="folder of run directories written by 'modbench train'")
+    p.set_defaults(func=cmd_fidelity)
 
     perf = sub.add_parser("perf", help="speed measurements, printed side by side in one run")
     perf_sub = perf.add_subparsers(dest="what", required=True, metavar="WHAT", parser_class=_Parser)
