@@ -128,7 +128,7 @@ def markdown(summary: dict[str, Any]) -> str:
             c = entry["comparison"]
             verdict = "yes" if c["ours_mean_at_least_reference_at_every_budget"] else "no"
             lines.append(
-                f"- ddpg_her mean >= sb3_ddpg_her mean at every one of {c['budgets_compared']} equal budgets: "
+                f"- ddpg_her mean >= sb3_ddpg_her mean at all {c['budgets_compared']} equal budgets: "
                 f"{verdict}; lower at {c['budgets_where_ours_mean_is_lower'] or 'none'}; "
                 f"CI entirely below at {c['budgets_where_ours_ci_is_entirely_below'] or 'none'}"
             )
