@@ -41,6 +41,9 @@ class DDPGHerAgent:
     def settings(self) -> dict[str, Any]:
         return {"device": self.device, **asdict(self.config)}
 
+    def run_info(self) -> dict[str, Any]:
+        return {}
+
     def train(
         self, task_id: str, budget: Budget, seed: int, on_epoch: OnEpoch | None = None
     ) -> list[EvalPoint]:

@@ -54,6 +54,9 @@ class SB3DDPGHerAgent:
     def settings(self) -> dict[str, Any]:
         return {"device": self.device, "tau": self.tau, "noise_std": self.noise_std, "hidden": self.hidden}
 
+    def run_info(self) -> dict[str, Any]:
+        return {}
+
     def train(
         self, task_id: str, budget: Budget, seed: int, on_epoch: OnEpoch | None = None
     ) -> list[EvalPoint]:

@@ -80,6 +80,10 @@ class Agent(Protocol):
         """The agent's resolved settings, recorded with every run."""
         ...
 
+    def run_info(self) -> dict[str, Any]:
+        """What the last ``train`` decided on its own (e.g. transfer sources), recorded with the run."""
+        ...
+
 
 AgentFactory = Callable[..., Agent]
 _AGENTS: dict[str, AgentFactory] = {}

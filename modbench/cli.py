@@ -180,6 +180,9 @@ def cmd_train(args: argparse.Namespace) -> int:
             bar.update()
 
         agent.train(spec.id, budget, args.seed, on_epoch)
+    info = agent.run_info()
+    if info:
+        write_json(out / "run_info.json", info)
     last = curve[-1]
     print(f"{out}: epoch {last.epoch}, test success {last.success_rate:.2f}, {last.wall_s:.0f} s")
     return 0

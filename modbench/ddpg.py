@@ -209,3 +209,61 @@ class DDPGLearner:
         for net, target in ((self.policy.actor, self.target_actor), (self.critic, self.target_critic)):
             for p, tp in zip(net.parameters(), target.parameters(), strict=True):
                 tp.mul_(polyak).add_(p, alpha=1.0 - polyak)
+
+
+# --- module weights (what a repository stores and a new module starts from) --------------------
+
+
+def learner_tensors(learner: DDPGLearner) -> dict[str, np.ndarray]:
+    """Actor, critic and normalizer statistics as named numpy arrays."""
+    out = {f"actor.{k}": v.detach().cpu().numpy() for k, v in learner.policy.actor.state_dict().items()}
+    out.update({f"critic.{k}": v.detach().cpu().numpy() for k, v in learner.critic.state_dict().items()})
+    for name, norm in (("obs_norm", learner.policy.obs_norm), ("goal_norm", learner.policy.goal_norm)):
+        out.update({f"{name}.{k}": v for k, v in norm.state().items()})
+    return out
+
+
+def load_learner_tensors(
+    learner: DDPGLearner, tensors: dict[str, np.ndarray], partial: bool = False
+) -> list[str]:
+    """Initialize actor, critic (and their targets) and normalizers from ``tensors`` (hard copy).
+
+    With ``partial``, parameters whose shapes differ are left as initialized and their names
+    returned; without it any mismatch raises ``ModbenchError``.
+    """
+    skipped = []
+    for prefix, net in (("actor", learner.policy.actor), ("critic", learner.critic)):
+        state = net.state_dict()
+        for key, current in state.items():
+            source = tensors.get(f"{prefix}.{key}")
+            if source is None or tuple(source.shape) != tuple(current.shape):
+                if not partial:
+                    got = None if source is None else tuple(source.shape)
+                    raise ModbenchError(
+                        f"cannot copy {prefix}.{key}: shape {got} into {tuple(current.shape)}"
+                    )
+                skipped.append(f"{prefix}.{key}")
+                continue
+            state[key] = torch.from_numpy(np.array(source)).to(current.dtype)
+        net.load_state_dict(state)
+    for name, norm in (("obs_norm", learner.policy.obs_norm), ("goal_norm", learner.policy.goal_norm)):
+        state = {k: tensors[f"{name}.{k}"] for k in ("sum", "sumsq", "count") if f"{name}.{k}" in tensors}
+        if len(state) == 3 and state["sum"].shape == (norm.size,):
+            norm.load_state(state)
+        elif not partial:
+            raise ModbenchError(f"cannot copy {name}: statistics missing or of another size")
+        else:
+            skipped.append(name)
+    learner.target_actor.load_state_dict(learner.policy.actor.state_dict())
+    learner.target_critic.load_state_dict(learner.critic.state_dict())
+    return skipped
+
+
+def average_tensors(sources: list[dict[str, np.ndarray]], weights: list[float]) -> dict[str, np.ndarray]:
+    """Weighted parameter average (soft copy); normalizer sums and counts are averaged alike."""
+    total = float(sum(weights))
+    keys = set.intersection(*(set(s) for s in sources))
+    return {
+        k: sum(w / total * s[k].astype(np.float64) for s, w in zip(sources, weights, strict=True))
+        for k in keys
+    }

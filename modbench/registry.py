@@ -54,5 +54,9 @@ def make_task(task_id: str, **kwargs: Any) -> gymnasium.Env:
 
 
 def load_builtin_agents() -> None:
-    """Import the bundled baseline agents (``modbench.baselines``) so that they register themselves."""
+    """Register M-DDPG, then import the bundled baselines (``modbench.baselines``): they register themselves."""
+    from modbench.agents import register_agent
+    from modbench.mddpg import MDDPGAgent
+
+    register_agent("mddpg", MDDPGAgent)
     importlib.import_module("modbench.baselines")

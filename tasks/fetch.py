@@ -21,10 +21,14 @@ from modbench.task import GoalTask, Observation
 
 _ALL = tuple(f.name for f in CANONICAL_FEATURES)
 _ARM = ("ee_pos", "gripper_state", "ee_velp", "gripper_vel")
+# Reach modules observe the end-effector only: finger positions differ between tasks (blocked in
+# Reach and Push, free in PickAndPlace) and say nothing about where the hand is, so leaving them
+# out lets a reach module move between these tasks unchanged.
+_REACH = ("ee_pos", "ee_velp")
 
 
 def _reach_object() -> ModuleSpec:
-    return ModuleSpec("reach_object", "reach", _ARM, achieved="ee_pos", subgoal="object_pos")
+    return ModuleSpec("reach_object", "reach", _REACH, achieved="ee_pos", subgoal="object_pos")
 
 
 def _manipulate(name: str) -> ModuleSpec:
@@ -53,7 +57,7 @@ FETCH_TASKS: dict[str, TaskSpec] = {
         "Reach",
         "FetchReach-v4",
         _ARM,
-        (ModuleSpec("reach", "reach", _ARM, achieved="ee_pos", subgoal="task_goal"),),
+        (ModuleSpec("reach", "reach", _REACH, achieved="ee_pos", subgoal="task_goal"),),
         "move the gripper to a point in 3D space",
     ),
     "push": _spec(

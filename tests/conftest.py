@@ -2,8 +2,10 @@ import pathlib
 
 import pytest
 
-import modbench.baselines  # noqa: F401  (registers every agent)
 import modbench.tasks  # noqa: F401  (registers every task)
+from modbench.registry import load_builtin_agents
+
+load_builtin_agents()
 
 SIM_DIR = pathlib.Path(__file__).parent / "sim"
 

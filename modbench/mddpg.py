@@ -1,0 +1,232 @@
+"""M-DDPG (thesis section 4.2): one DDPG+HER learner per module, initialized from the repository.
+
+Each module of the task gets its own learner (actor, critic, targets, optimizers, HER buffer) on
+its own view: its observed features, its achieved goal and its sub-goal. The module graph
+decides which module acts at each step; each learner learns from the segments in which its
+module acted, relabelling goals within those segments. Before training, every module may start
+from stored modules (``transfer``):
+
+- ``none``: random initialization (M-DDPG from scratch);
+- ``hard``: copy the most similar compatible module of another task (the thesis' hard copy);
+- ``soft``: similarity-weighted parameter average of the ``soft_k`` most similar compatible ones;
+- ``sources={"module": "task:module"}``: use that stored module for that module, whatever the mode
+  (the thesis' scenarios name their sources).
+
+Incompatible sources (another skill, other features or shapes) are refused unless ``force``, which
+copies the parameters whose shapes fit and leaves the rest random. After training, the modules
+can be written back to a repository (``save_to``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from modbench import __version__
+from modbench.agents import Budget, EvalPoint, OnEpoch
+from modbench.ddpg import DDPGConfig, DDPGLearner, average_tensors, learner_tensors, load_learner_tensors
+from modbench.errors import ModbenchError
+from modbench.modules import Composer, ModuleView
+from modbench.provenance import git_commit
+from modbench.registry import make_task, task_spec
+from modbench.replay import Segment
+from modbench.repository import SHIPPED, ModuleDescriptor, ModuleRepository, RepositoryError
+from modbench.similarity import Match, rank
+from modbench.spec import TaskSpec
+from modbench.training import Episode, train_loop
+
+TRANSFER_MODES = ("none", "hard", "soft")
+
+
+class ModularController:
+    def __init__(self, views: list[ModuleView], learners: list[DDPGLearner]) -> None:
+        self.views = views
+        self.learners = learners
+
+    def act(self, obs: dict[str, np.ndarray], active: int, rng: np.random.Generator | None) -> np.ndarray:
+        step = self.views[active].observe(obs["observation"], obs["desired_goal"])
+        return self.learners[active].policy.act(step.observation, step.desired_goal, rng)
+
+    def segments(self, episode: Episode) -> list[tuple[int, Segment]]:
+        acting = episode.active[:-1]  # the module that chose the action at each step
+        out = []
+        for module in np.unique(acting):
+            steps = np.flatnonzero(acting == module)
+            start, stop = int(steps[0]), int(steps[-1]) + 1
+            assert stop - start == steps.size, "control never returns to an earlier module"
+            view = self.views[module]
+            seen = view.observe(
+                episode.observations[start : stop + 1], episode.desired_goals[start : stop + 1]
+            )
+            segment = Segment(
+                seen.observation, seen.achieved_goal, seen.desired_goal[:-1], episode.actions[start:stop]
+            )
+            out.append((int(module), segment))
+        return out
+
+
+@dataclass(frozen=True)
+class TransferChoice:
+    """How one module was initialized."""
+
+    module: str
+    mode: str  # none | hard | soft | source
+    sources: tuple[tuple[str, float], ...] = ()  # (repository id, weight)
+    similarity: float | None = None
+    skipped: tuple[str, ...] = ()  # parameters left random by a forced partial copy
+
+
+class MDDPGAgent:
+    def __init__(
+        self,
+        device: str = "cpu",
+        transfer: str = "hard",
+        sources: dict[str, str] | None = None,
+        repo: str | None = None,
+        force: bool = False,
+        soft_k: int = 2,
+        save_to: str | None = None,
+        **config: Any,
+    ) -> None:
+        if transfer not in TRANSFER_MODES:
+            raise ModbenchError(
+                f"mddpg: unknown transfer {transfer!r}; choose one of {', '.join(TRANSFER_MODES)}"
+            )
+        if soft_k < 1:
+            raise ModbenchError("mddpg: soft_k must be >= 1")
+        self.device = device
+        self.transfer = transfer
+        self.sources = dict(sources or {})
+        self.repo = repo
+        self.force = force
+        self.soft_k = soft_k
+        self.save_to = save_to
+        self.config = DDPGConfig(**config)
+        self.choices: list[TransferChoice] = []
+
+    def settings(self) -> dict[str, Any]:
+        return {
+            "device": self.device, "transfer": self.transfer, "sources": self.sources,
+            "repo": self.repo, "force": self.force, "soft_k": self.soft_k, "save_to": self.save_to,
+            **asdict(self.config),
+        }  # fmt: skip
+
+    def run_info(self) -> dict[str, Any]:
+        return {"transfer": [asdict(c) for c in self.choices]}
+
+    def repository(self) -> ModuleRepository:
+        return ModuleRepository(self.repo or SHIPPED)
+
+    def _initialize(self, spec: TaskSpec, views: list[ModuleView], learners: list[DDPGLearner]) -> None:
+        unknown = sorted(set(self.sources) - set(spec.module_names))
+        if unknown:
+            raise ModbenchError(
+                f"mddpg: sources name unknown module(s) {unknown} of {spec.id}: {list(spec.module_names)}"
+            )
+        self.choices = []
+        needs_repo = self.transfer != "none" or self.sources
+        repository = self.repository() if needs_repo else None
+        stored = repository.descriptors() if repository is not None else []
+        for view, learner in zip(views, learners, strict=True):
+            self.choices.append(self._initialize_module(spec, view, learner, repository, stored))
+
+    def _initialize_module(
+        self,
+        spec: TaskSpec,
+        view: ModuleView,
+        learner: DDPGLearner,
+        repository: ModuleRepository | None,
+        stored: list[ModuleDescriptor],
+    ) -> TransferChoice:
+        name = view.spec.name
+        if repository is None or (self.transfer == "none" and name not in self.sources):
+            return TransferChoice(name, "none")
+        matches = rank(spec, view.spec, view.obs_dim, self.config.hidden, stored)
+        if name in self.sources:
+            ref = self.sources[name]
+            named = [m for m in matches if m.descriptor.ref == ref]
+            if not named:
+                known = sorted({d.ref for d in stored})
+                raise RepositoryError(
+                    f"mddpg: no stored module {ref!r} for {name!r} in {repository.root}; stored: {known}"
+                )
+            best = max(named, key=lambda m: (m.descriptor.final_success, -m.descriptor.seed))
+            self._refuse_unless_forced(name, best)
+            skipped = self._copy(learner, repository, [(best, 1.0)])
+            return TransferChoice(name, "source", ((best.descriptor.id, 1.0),), best.score, skipped)
+        usable = [m for m in matches if m.compatible or self.force]
+        if not usable:
+            return TransferChoice(name, "none")
+        chosen = usable[:1] if self.transfer == "hard" else usable[: self.soft_k]
+        weighted = [(m, m.score) for m in chosen]
+        skipped = self._copy(learner, repository, weighted)
+        ids = tuple((m.descriptor.id, round(w / sum(x for _, x in weighted), 6)) for m, w in weighted)
+        return TransferChoice(name, self.transfer, ids, chosen[0].score, skipped)
+
+    def _refuse_unless_forced(self, module: str, match: Match) -> None:
+        if match.problems and not self.force:
+            raise RepositoryError(
+                f"mddpg: cannot initialize {module!r} from {match.descriptor.ref}: "
+                f"{'; '.join(match.problems)} "
+                "(set force=true to copy the parameters whose shapes fit)"
+            )
+
+    def _copy(
+        self, learner: DDPGLearner, repository: ModuleRepository, weighted: list[tuple[Match, float]]
+    ) -> tuple[str, ...]:
+        loaded = [repository.load(m.descriptor.id).tensors for m, _ in weighted]
+        tensors = loaded[0] if len(loaded) == 1 else average_tensors(loaded, [w for _, w in weighted])
+        return tuple(load_learner_tensors(learner, tensors, partial=self.force))
+
+    def train(
+        self, task_id: str, budget: Budget, seed: int, on_epoch: OnEpoch | None = None
+    ) -> list[EvalPoint]:
+        spec = task_spec(task_id)
+        composer = Composer(spec)
+        views = composer.views
+        learners = [
+            DDPGLearner(
+                obs_dim=view.obs_dim,
+                goal_dim=view.goal_dim,
+                action_dim=4,
+                max_length=spec.max_episode_steps,
+                reward_fn=view.compute_reward,
+                config=self.config,
+                seed=seed * 1000 + i,
+                device=self.device,
+            )  # fmt: skip
+            for i, view in enumerate(views)
+        ]
+        self._initialize(spec, views, learners)
+        env, eval_env = make_task(task_id), make_task(task_id)
+        batch = self.config.batch_size * budget.workers_equivalent
+        try:
+            curve = train_loop(
+                env, eval_env, composer, ModularController(views, learners), budget, seed, batch, on_epoch
+            )
+        finally:
+            env.close()
+            eval_env.close()
+        if self.save_to:
+            self._save(spec, views, learners, budget, seed, curve)
+        return curve
+
+    def _save(
+        self, spec: TaskSpec, views: list[ModuleView], learners: list[DDPGLearner], budget: Budget, seed: int,
+        curve: list[EvalPoint],
+    ) -> None:  # fmt: skip
+        repository = ModuleRepository(Path(str(self.save_to)))
+        for view, learner, choice in zip(views, learners, self.choices, strict=True):
+            descriptor = ModuleDescriptor(
+                task=spec.id, module=view.spec.name, skill=view.spec.skill, simulator=spec.simulator,
+                robot=spec.robot, features=view.spec.features, achieved=view.spec.achieved,
+                subgoal=view.spec.subgoal, obs_dim=view.obs_dim, goal_dim=view.goal_dim, action_dim=4,
+                hidden=self.config.hidden, seed=seed, budget=asdict(budget), env_steps=curve[-1].env_steps,
+                final_success=curve[-1].module_success.get(view.spec.name, float("nan")),
+                code_version={"modbench": __version__, **git_commit()},
+                extra={"initialized_from": asdict(choice), "epochs_trained": curve[-1].epoch},
+            )  # fmt: skip
+            repository.save(descriptor, learner_tensors(learner))

@@ -1,0 +1,71 @@
+"""How similar a stored module is to a module of a new task, and whether its weights fit.
+
+The descriptor score compares what the thesis' binary "similar" test leaves open: the skill,
+the observed canonical features, the sub-goal and achieved-goal kinds, the simulator and the
+robot, each with a weight (``WEIGHTS``). An optional probe adds the zero-shot success of the
+stored actor on the target module.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from modbench.repository import ModuleDescriptor
+from modbench.spec import ModuleSpec, TaskSpec
+
+WEIGHTS = {"skill": 0.4, "features": 0.2, "subgoal": 0.15, "achieved": 0.1, "simulator": 0.1, "robot": 0.05}
+
+
+@dataclass(frozen=True)
+class Match:
+    descriptor: ModuleDescriptor
+    score: float  # descriptor similarity in [0, 1] (with the probe, their mean)
+    problems: tuple[str, ...]  # why its weights cannot initialize the target module; empty if they can
+    probe_success: float | None = None
+
+    @property
+    def compatible(self) -> bool:
+        return not self.problems
+
+
+def descriptor_similarity(task: TaskSpec, module: ModuleSpec, stored: ModuleDescriptor) -> float:
+    target_features, stored_features = set(module.features), set(stored.features)
+    jaccard = len(target_features & stored_features) / max(1, len(target_features | stored_features))
+    parts = {
+        "skill": float(module.skill == stored.skill),
+        "features": jaccard,
+        "subgoal": float(module.subgoal == stored.subgoal),
+        "achieved": float(module.achieved == stored.achieved),
+        "simulator": float(task.simulator == stored.simulator),
+        "robot": float(task.robot == stored.robot),
+    }
+    return sum(WEIGHTS[k] * v for k, v in parts.items())
+
+
+def compatibility_problems(
+    module: ModuleSpec, obs_dim: int, hidden: tuple[int, ...], stored: ModuleDescriptor
+) -> tuple[str, ...]:
+    problems = []
+    if stored.skill != module.skill:
+        problems.append(f"skill {stored.skill!r} is not {module.skill!r}")
+    if stored.features != module.features or stored.obs_dim != obs_dim:
+        problems.append(
+            f"observes {list(stored.features)} ({stored.obs_dim}) not {list(module.features)} ({obs_dim})"
+        )
+    if stored.goal_dim != module.goal_dim or stored.action_dim != 4:
+        problems.append(f"goal/action dims {stored.goal_dim}/{stored.action_dim} differ")
+    if tuple(stored.hidden) != tuple(hidden):
+        problems.append(f"hidden layers {list(stored.hidden)} are not {list(hidden)}")
+    return tuple(problems)
+
+
+def rank(
+    task: TaskSpec, module: ModuleSpec, obs_dim: int, hidden: tuple[int, ...], stored: list[ModuleDescriptor]
+) -> list[Match]:
+    """Stored modules of *other* tasks, most similar first (a task never transfers from itself)."""
+    matches = [
+        Match(d, descriptor_similarity(task, module, d), compatibility_problems(module, obs_dim, hidden, d))
+        for d in stored
+        if d.task != task.id
+    ]
+    return sorted(matches, key=lambda m: (-m.score, m.descriptor.id))
