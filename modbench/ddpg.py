@@ -263,7 +263,8 @@ def average_tensors(sources: list[dict[str, np.ndarray]], weights: list[float]) 
     """Weighted parameter average (soft copy); normalizer sums and counts are averaged alike."""
     total = float(sum(weights))
     keys = set.intersection(*(set(s) for s in sources))
-    return {
-        k: sum(w / total * s[k].astype(np.float64) for s, w in zip(sources, weights, strict=True))
-        for k in keys
-    }
+    out: dict[str, np.ndarray] = {}
+    for key in keys:
+        parts = [w / total * s[key].astype(np.float64) for s, w in zip(sources, weights, strict=True)]
+        out[key] = np.sum(parts, axis=0).astype(sources[0][key].dtype)
+    return out

@@ -54,7 +54,7 @@ def make_task(task_id: str, **kwargs: Any) -> gymnasium.Env:
 
 
 def load_builtin_agents() -> None:
-    """Register M-DDPG, then import the bundled baselines (``modbench.baselines``): they register themselves."""
+    """Register M-DDPG, then import ``modbench.baselines``, whose agents register themselves."""
     from modbench.agents import register_agent
     from modbench.mddpg import MDDPGAgent
 
