@@ -50,3 +50,15 @@ fidelity-push: install
 
 fidelity-summary: install
 	$(BIN)/modbench fidelity $(FIDELITY)
+
+# --- the shipped module repository (issue 4): M-DDPG from scratch on the thesis' source tasks
+SHIPPED := modbench/shipped_modules
+PRETRAIN := reports/reference/pretrain
+PRETRAIN_EPOCHS ?= 10
+.PHONY: pretrain
+pretrain: install
+	$(BIN)/modbench train --agent mddpg --task modbench/FetchReach-v0 --epochs 5 --cycles 10 --seed 0 \
+	  --set transfer=none --set save_to=$(SHIPPED) --out $(PRETRAIN)/FetchReach-v0
+	for task in FetchPush-v0 FetchPickAndPlace-v0; do \
+	  $(BIN)/modbench train --agent mddpg --task modbench/$$task --epochs $(PRETRAIN_EPOCHS) --seed 0 \
+	    --set transfer=none --set save_to=$(SHIPPED) --out $(PRETRAIN)/$$task || exit 1; done
