@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import json
 import logging
 import os
@@ -11,10 +10,16 @@ import sys
 import warnings
 from collections.abc import Sequence
 from pathlib import Path
-from typing import NoReturn
+from typing import TYPE_CHECKING, NoReturn
+
+import numpy as np
 
 from modbench.errors import ModbenchError
 from modbench.registry import task_spec
+
+if TYPE_CHECKING:
+    from modbench.agents import Budget, EvalPoint
+    from modbench.repository import ModuleRepository
 
 EXIT_USAGE = 2
 
@@ -127,6 +132,102 @@ def cmd_fidelity(args: argparse.Namespace) -> int:
     return 0
 
 
+def _repository(args: argparse.Namespace) -> ModuleRepository:
+    from modbench.repository import SHIPPED, ModuleRepository
+
+    return ModuleRepository(args.repo or SHIPPED)
+
+
+def _table(header: Sequence[str], rows: Sequence[Sequence[str]]) -> None:
+    widths = [max(len(r[i]) for r in [header, *rows]) for i in range(len(header))]
+    for row in [header, *rows]:
+        print("  ".join(cell.ljust(w) for cell, w in zip(row, widths, strict=True)).rstrip())
+
+
+def cmd_repo_ls(args: argparse.Namespace) -> int:
+    from modbench.repository import RepositoryError
+
+    repository = _repository(args)
+    rows, bad = [], []
+    for entry_id in repository.ids():
+        try:
+            d = repository.descriptor(entry_id)
+        except RepositoryError as error:
+            bad.append(str(error))
+            continue
+        rows.append(
+            (d.id, d.task, d.module, d.skill, "+".join(d.features), str(d.seed),
+             str(d.extra.get("epochs_trained", "")), str(d.env_steps), f"{d.final_success:.2f}")
+        )  # fmt: skip
+    print(f"repository {repository.root}: {len(rows)} module(s)")
+    if rows:
+        _table(("id", "task", "module", "skill", "features", "seed", "epochs", "env steps", "success"), rows)
+    for line in bad:
+        print(f"modbench: error: {line}", file=sys.stderr)
+    return 1 if bad else 0
+
+
+def cmd_repo_show(args: argparse.Namespace) -> int:
+    repository = _repository(args)
+    stored = repository.load(args.id)  # checks files and the weights' sha256
+    print(json.dumps(stored.descriptor.to_json(), indent=2, sort_keys=True))
+    params = sum(
+        int(np.prod(t.shape)) for k, t in stored.tensors.items() if k.startswith(("actor.", "critic."))
+    )
+    print(f"weights: sha256 verified, {len(stored.tensors)} tensors, {params} network parameters")
+    return 0
+
+
+def cmd_repo_rm(args: argparse.Namespace) -> int:
+    repository = _repository(args)
+    repository.remove(args.id)
+    print(f"removed {args.id} from {repository.root}")
+    return 0
+
+
+def cmd_similarity(args: argparse.Namespace) -> int:
+    from modbench.ddpg import DDPGConfig
+    from modbench.features import FEATURES_BY_NAME
+    from modbench.similarity import probe_success, rank
+
+    spec = task_spec(args.task)
+    repository = _repository(args)
+    stored = repository.descriptors()
+    hidden = DDPGConfig().hidden
+    for module in spec.modules:
+        obs_dim = sum(FEATURES_BY_NAME[f].size for f in module.features)
+        matches = rank(spec, module, obs_dim, hidden, stored)
+        print(
+            f"{spec.id} module {module.name!r} (skill {module.skill}, observes {'+'.join(module.features)}):"
+        )
+        if not matches:
+            print("  no stored module of another task")
+            continue
+        rows = []
+        for m in matches:
+            probe = ""
+            if args.probe and m.compatible:
+                tensors = repository.load(m.descriptor.id).tensors
+                probe = f"{probe_success(spec.id, module.name, tensors, args.probe):.2f}"
+            verdict = "compatible" if m.compatible else "incompatible: " + "; ".join(m.problems)
+            rows.append((f"{m.score:.3f}", probe, m.descriptor.id, m.descriptor.skill, verdict))
+        _table(
+            ("similarity", f"probe ({args.probe} ep.)" if args.probe else "", "stored module", "skill", ""),
+            rows,
+        )
+    return 0
+
+
+def cmd_scenarios(args: argparse.Namespace) -> int:
+    from modbench.scenarios import load_scenarios
+
+    for name, scenario in load_scenarios().items():
+        print(f"{name}: {scenario.description}")
+        arms = ", ".join(f"{a.name} ({a.agent})" for a in scenario.arms)
+        print(f"  target {scenario.target}; arms: {arms}")
+    return 0
+
+
 def _parse_settings(pairs: list[str]) -> dict[str, object]:
     """``KEY=VALUE`` pairs; values are JSON (numbers, true/false, lists), else plain strings."""
     settings: dict[str, object] = {}
@@ -143,48 +244,81 @@ def _parse_settings(pairs: list[str]) -> dict[str, object]:
     return settings
 
 
-def cmd_train(args: argparse.Namespace) -> int:
-    import torch
-    from tqdm import tqdm
+def _budget(args: argparse.Namespace) -> Budget:
+    from modbench.agents import Budget
 
-    from modbench.agents import Budget, EvalPoint, make_agent
-    from modbench.provenance import provenance
-    from modbench.store import CONFIG_FILE, PROVENANCE_FILE, write_curve, write_json
-
-    torch.set_num_threads(args.threads)
-    spec = task_spec(args.task)
-    budget = Budget(
+    return Budget(
         epochs=args.epochs, cycles=args.cycles, rollouts_per_cycle=args.rollouts_per_cycle,
         updates_per_cycle=args.updates_per_cycle, test_episodes=args.test_episodes,
         workers_equivalent=args.workers_equivalent, stop_at_success=args.stop_at_success,
     )  # fmt: skip
-    try:
-        agent = make_agent(args.agent, device=args.device, **_parse_settings(args.set))
-    except TypeError as error:
-        raise ModbenchError(f"agent {args.agent!r}: bad setting ({error})") from None
-    safe_task = spec.id.replace("/", "_")
-    out = Path(args.out or f"results/train/{args.agent}-{safe_task}-seed{args.seed}")
-    config = {
-        "agent": args.agent, "settings": agent.settings(), "task": spec.id, "seed": args.seed,
-        "budget": dataclasses.asdict(budget), "threads": args.threads,
-    }  # fmt: skip
-    write_json(out / CONFIG_FILE, config)
-    write_json(out / PROVENANCE_FILE, provenance())
-    curve: list[EvalPoint] = []
-    with tqdm(total=budget.epochs + 1, desc=f"{args.agent} {spec.id} seed {args.seed}", unit="epoch") as bar:
+
+
+def _train_with_bar(
+    agent: str, settings: dict[str, object], task: str, budget: Budget, seed: int, out: Path
+) -> list[EvalPoint]:
+    from tqdm import tqdm
+
+    from modbench.run import train_run
+
+    with tqdm(total=budget.epochs + 1, desc=f"{agent} {task} seed {seed}", unit="epoch") as bar:
 
         def on_epoch(point: EvalPoint) -> None:
-            curve.append(point)
-            write_curve(out, curve)
             bar.set_postfix(epoch=point.epoch, success=f"{point.success_rate:.2f}", steps=point.env_steps)
             bar.update()
 
-        agent.train(spec.id, budget, args.seed, on_epoch)
-    info = agent.run_info()
-    if info:
-        write_json(out / "run_info.json", info)
+        return train_run(agent, settings, task, budget, seed, out, on_epoch, threads=torch_threads())
+
+
+def torch_threads() -> int:
+    import torch
+
+    return int(torch.get_num_threads())
+
+
+def cmd_train(args: argparse.Namespace) -> int:
+    import torch
+
+    torch.set_num_threads(args.threads)
+    spec = task_spec(args.task)
+    settings = {"device": args.device, **_parse_settings(args.set)}
+    out = Path(args.out or f"results/train/{args.agent}-{spec.id.replace('/', '_')}-seed{args.seed}")
+    curve = _train_with_bar(args.agent, settings, spec.id, _budget(args), args.seed, out)
     last = curve[-1]
     print(f"{out}: epoch {last.epoch}, test success {last.success_rate:.2f}, {last.wall_s:.0f} s")
+    return 0
+
+
+def cmd_scenario(args: argparse.Namespace) -> int:
+    import torch
+
+    from modbench.scenarios import get_scenario
+    from modbench.stats import first_crossing
+
+    torch.set_num_threads(args.threads)
+    scenario = get_scenario(args.name)
+    budget = _budget(args)
+    root = Path(args.out or f"results/scenarios/{scenario.name}")
+    rows = []
+    for arm in scenario.arms:
+        settings: dict[str, object] = {"device": args.device, **arm.settings}
+        if args.repo and arm.agent == "mddpg":
+            settings["repo"] = args.repo
+        for seed in args.seeds:
+            curve = _train_with_bar(
+                arm.agent, settings, scenario.target, budget, seed, root / f"{arm.name}-seed{seed}"
+            )
+            first = curve[0].module_success
+            for module in first:
+                epochs = np.array([p.epoch for p in curve])
+                success = np.array([p.module_success[module] for p in curve])
+                reached = first_crossing(epochs, success, 0.9)
+                rows.append(
+                    (arm.name, str(seed), module, f"{first[module]:.2f}", f"{success[-1]:.2f}",
+                     str(int(reached)) if reached is not None else f"> {curve[-1].epoch}")
+                )  # fmt: skip
+    print(f"{scenario.name}: {scenario.description} (target {scenario.target}; runs in {root})")
+    _table(("arm", "seed", "module", "epoch-0 success", "last success", "epochs to 0.9"), rows)
     return 0
 
 
@@ -207,6 +341,26 @@ class _Parser(argparse.ArgumentParser):
 
     def error(self, message: str) -> NoReturn:
         self.exit(EXIT_USAGE, f"{self.prog}: error: {message} (see '{self.prog} --help')\n")
+
+
+def _add_budget_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--epochs", type=_non_negative, default=10, help="training epochs (default 10)")
+    p.add_argument("--cycles", type=_positive, default=50, help="cycles per epoch (default 50; thesis 50)")
+    p.add_argument(
+        "--rollouts-per-cycle", type=_positive, default=2, help="episodes per cycle per worker (2)"
+    )
+    p.add_argument("--updates-per-cycle", type=_positive, default=40, help="updates per cycle (default 40)")
+    p.add_argument("--test-episodes", type=_positive, default=10, help="test episodes per epoch (default 10)")
+    p.add_argument(
+        "--workers-equivalent", type=_positive, default=1,
+        help="N-worker protocol of baselines HER: N x rollouts per cycle, N x batch_size (default 1)",
+    )  # fmt: skip
+    p.add_argument(
+        "--stop-at-success", type=float, metavar="RATE",
+        help="stop after the first epoch whose test success reaches RATE (default: run every epoch)",
+    )  # fmt: skip
+    p.add_argument("--device", default="cpu", help="torch device: cpu (default) or cuda")
+    p.add_argument("--threads", type=_positive, default=1, help="torch threads (default 1)")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -233,30 +387,52 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--agent", required=True, help="agent name, e.g. ddpg_her")
     p.add_argument("--task", required=True, help="task id, e.g. modbench/FetchReach-v0")
-    p.add_argument("--epochs", type=_non_negative, default=10, help="training epochs (default 10)")
     p.add_argument("--seed", type=_non_negative, default=0, help="seed (default 0)")
     p.add_argument("--out", help="run directory (default results/train/AGENT-TASK-seedS)")
-    p.add_argument("--cycles", type=_positive, default=50, help="cycles per epoch (default 50; thesis 50)")
-    p.add_argument(
-        "--rollouts-per-cycle", type=_positive, default=2, help="episodes per cycle per worker (2)"
-    )
-    p.add_argument("--updates-per-cycle", type=_positive, default=40, help="updates per cycle (default 40)")
-    p.add_argument("--test-episodes", type=_positive, default=10, help="test episodes per epoch (default 10)")
-    p.add_argument(
-        "--workers-equivalent", type=_positive, default=1,
-        help="N-worker protocol of baselines HER: N x rollouts per cycle, N x batch_size (default 1)",
-    )  # fmt: skip
-    p.add_argument(
-        "--stop-at-success", type=float, metavar="RATE",
-        help="stop after the first epoch whose test success reaches RATE (default: run every epoch)",
-    )  # fmt: skip
-    p.add_argument("--device", default="cpu", help="torch device: cpu (default) or cuda")
-    p.add_argument("--threads", type=_positive, default=1, help="torch threads (default 1)")
+    _add_budget_arguments(p)
     p.add_argument(
         "--set", action="append", default=[], metavar="KEY=VALUE",
         help="agent setting, e.g. --set lr_actor=0.0005 (repeatable)",
     )  # fmt: skip
     p.set_defaults(func=cmd_train)
+
+    p = sub.add_parser(
+        "scenario",
+        help="run every arm of a transfer scenario for some seeds and print the jumpstart table",
+        description="Run each arm of a scenario (see 'modbench scenarios') for each seed, one after the "
+        "other, writing one run directory per arm and seed under --out.",
+    )
+    p.add_argument("name", help="scenario name, e.g. thesis-s1")
+    p.add_argument("--seeds", type=_non_negative, nargs="+", default=[0], help="seeds (default 0)")
+    p.add_argument("--out", help="folder of the run directories (default results/scenarios/NAME)")
+    p.add_argument("--repo", help="module repository of the mddpg arms (default: the shipped one)")
+    _add_budget_arguments(p)
+    p.set_defaults(func=cmd_scenario)
+
+    repo = sub.add_parser("repo", help="the module repository: list, show, remove trained modules")
+    repo_sub = repo.add_subparsers(dest="what", required=True, metavar="WHAT", parser_class=_Parser)
+    for name, helptext, func in (
+        ("ls", "list the stored modules with their descriptors", cmd_repo_ls),
+        ("show", "print one module's descriptor and verify its weights", cmd_repo_show),
+        ("rm", "remove one module", cmd_repo_rm),
+    ):
+        p = repo_sub.add_parser(name, help=helptext)
+        if name != "ls":
+            p.add_argument("id", help="module id, as 'modbench repo ls' prints it")
+        p.add_argument("--repo", help="repository folder (default: the one shipped with modbench)")
+        p.set_defaults(func=func)
+
+    p = sub.add_parser("similarity", help="rank the stored modules for each module of a task")
+    p.add_argument("task", help="task id, e.g. modbench/FetchPush-v0")
+    p.add_argument("--repo", help="repository folder (default: the one shipped with modbench)")
+    p.add_argument(
+        "--probe", type=_non_negative, default=0, metavar="EPISODES",
+        help="also measure each compatible module's zero-shot success over EPISODES episodes",
+    )  # fmt: skip
+    p.set_defaults(func=cmd_similarity)
+
+    p = sub.add_parser("scenarios", help="list the transfer scenarios (thesis Scenarios 1 and 2, ...)")
+    p.set_defaults(func=cmd_scenarios)
 
     p = sub.add_parser(
         "fidelity", help="compare ddpg_her with SB3 DDPG+HER over the run directories in a folder"

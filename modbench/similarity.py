@@ -9,6 +9,7 @@ stored actor on the target module.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 from modbench.repository import ModuleDescriptor
 from modbench.spec import ModuleSpec, TaskSpec
@@ -69,3 +70,55 @@ def rank(
         if d.task != task.id
     ]
     return sorted(matches, key=lambda m: (-m.score, m.descriptor.id))
+
+
+def probe_success(
+    task_id: str, module_name: str, tensors: dict[str, Any], episodes: int, seed: int = 0
+) -> float:
+    """Zero-shot success of a stored actor on one module of a task, over ``episodes`` episodes.
+
+    Modules before the probed one are driven by the sub-goal-seeking script of ``check_task``
+    (so that the probed module gets control in its usual states); later modules stay still.
+    """
+    import numpy as np
+
+    from modbench.checks import seeking_action
+    from modbench.ddpg import DDPGConfig, DDPGLearner, load_learner_tensors
+    from modbench.modules import Composer
+    from modbench.registry import make_task, task_spec
+    from modbench.training import module_successes, run_episode
+
+    spec = task_spec(task_id)
+    composer = Composer(spec)
+    index = spec.module_names.index(module_name)
+    view = composer.views[index]
+    hidden = tuple(
+        int(t.shape[0]) for k, t in sorted(tensors.items()) if k.startswith("actor.") and k.endswith(".bias")
+    )
+    config = DDPGConfig(hidden=hidden[:-1])
+    learner = DDPGLearner(
+        view.obs_dim, view.goal_dim, 4, spec.max_episode_steps, view.compute_reward, config, seed
+    )
+    load_learner_tensors(learner, tensors)
+
+    class ProbeController:
+        learners: list[Any] = []
+
+        def act(self, obs: dict[str, Any], active: int, rng: Any) -> Any:
+            if active < index:
+                return seeking_action(composer, obs, np.zeros(4))
+            if active > index:
+                return np.zeros(4, dtype=np.float32)
+            step = view.observe(obs["observation"], obs["desired_goal"])
+            return learner.policy.act(step.observation, step.desired_goal)
+
+        def segments(self, episode: Any) -> list[Any]:
+            return []
+
+    env = make_task(task_id)
+    env.reset(seed=seed)
+    try:
+        results = [run_episode(env, composer, ProbeController(), None) for _ in range(episodes)]
+    finally:
+        env.close()
+    return float(np.mean([module_successes(e, spec.module_names)[module_name] for e in results]))

@@ -1,0 +1,87 @@
+"""Transfer scenarios as data: TOML files of targets and arms (agent + settings).
+
+A file holds ``[scenario.NAME]`` tables with ``description``, ``target`` (a task id) and a list of
+``[[scenario.NAME.arm]]`` tables with ``name``, ``agent`` and optional ``settings``. Files are
+parsed into frozen dataclasses and validated; errors name the file, the key and the choices.
+"""
+
+from __future__ import annotations
+
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from modbench.agents import agent_names
+from modbench.errors import ModbenchError, UnknownNameError
+from modbench.registry import task_ids
+
+BUILTIN = Path(__file__).resolve().parent / "thesis.toml"
+SCENARIO_KEYS = {"description", "target", "arm"}
+ARM_KEYS = {"name", "agent", "settings"}
+
+
+@dataclass(frozen=True)
+class Arm:
+    name: str
+    agent: str
+    settings: dict[str, Any] = field(default_factory=dict, hash=False)
+
+
+@dataclass(frozen=True)
+class Scenario:
+    name: str
+    description: str
+    target: str
+    arms: tuple[Arm, ...]
+
+    def arm(self, name: str) -> Arm:
+        for arm in self.arms:
+            if arm.name == name:
+                return arm
+        raise UnknownNameError(f"arm of scenario {self.name}", name, [a.name for a in self.arms])
+
+
+def _refuse_unknown(table: dict[str, Any], allowed: set[str], where: str) -> None:
+    unknown = sorted(set(table) - allowed)
+    if unknown:
+        raise ModbenchError(f"{where}: unknown key(s) {unknown}; valid keys: {sorted(allowed)}")
+
+
+def load_scenarios(path: Path = BUILTIN) -> dict[str, Scenario]:
+    try:
+        data = tomllib.loads(path.read_text(encoding="utf-8"))
+    except (OSError, tomllib.TOMLDecodeError) as error:
+        raise ModbenchError(f"{path}: cannot read scenarios ({error})") from None
+    _refuse_unknown(data, {"scenario"}, str(path))
+    scenarios = {}
+    for name, table in data.get("scenario", {}).items():
+        where = f"{path}: scenario.{name}"
+        _refuse_unknown(table, SCENARIO_KEYS, where)
+        target = table.get("target")
+        if target not in task_ids():
+            raise ModbenchError(
+                f"{where}.target: unknown task {target!r}; choose one of: {', '.join(task_ids())}"
+            )
+        arms = []
+        for i, arm in enumerate(table.get("arm", [])):
+            _refuse_unknown(arm, ARM_KEYS, f"{where}.arm[{i}]")
+            if arm.get("agent") not in agent_names():
+                choices = ", ".join(agent_names())
+                raise ModbenchError(
+                    f"{where}.arm[{i}].agent: unknown agent {arm.get('agent')!r}; choose one of: {choices}"
+                )
+            if not isinstance(arm.get("name"), str):
+                raise ModbenchError(f"{where}.arm[{i}].name: every arm needs a name")
+            arms.append(Arm(arm["name"], arm["agent"], dict(arm.get("settings", {}))))
+        if not arms:
+            raise ModbenchError(f"{where}: a scenario needs at least one [[arm]]")
+        scenarios[name] = Scenario(name, str(table.get("description", "")), target, tuple(arms))
+    return scenarios
+
+
+def get_scenario(name: str, path: Path = BUILTIN) -> Scenario:
+    scenarios = load_scenarios(path)
+    if name not in scenarios:
+        raise UnknownNameError("scenario", name, sorted(scenarios))
+    return scenarios[name]
