@@ -186,14 +186,13 @@ def cmd_repo_rm(args: argparse.Namespace) -> int:
 
 
 def cmd_similarity(args: argparse.Namespace) -> int:
-    from modbench.ddpg import DDPGConfig
     from modbench.features import FEATURES_BY_NAME
     from modbench.similarity import probe_success, rank
 
     spec = task_spec(args.task)
     repository = _repository(args)
     stored = repository.descriptors()
-    hidden = DDPGConfig().hidden
+    hidden = tuple(args.hidden)
     for module in spec.modules:
         obs_dim = sum(FEATURES_BY_NAME[f].size for f in module.features)
         matches = rank(spec, module, obs_dim, hidden, stored)
@@ -428,6 +427,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--probe", type=_non_negative, default=0, metavar="EPISODES",
         help="also measure each compatible module's zero-shot success over EPISODES episodes",
+    )  # fmt: skip
+    p.add_argument(
+        "--hidden", type=_positive, nargs="+", default=[256, 256, 256],
+        help="hidden layer sizes of the target agent (default 256 256 256, the thesis')",
     )  # fmt: skip
     p.set_defaults(func=cmd_similarity)
 

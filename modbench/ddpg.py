@@ -17,6 +17,7 @@ replaced by a uniform random action with probability random_eps.
 from __future__ import annotations
 
 import copy
+import dataclasses
 from dataclasses import dataclass, fields
 
 import numpy as np
@@ -268,3 +269,70 @@ def average_tensors(sources: list[dict[str, np.ndarray]], weights: list[float]) 
         parts = [w / total * s[key].astype(np.float64) for s, w in zip(sources, weights, strict=True)]
         out[key] = np.sum(parts, axis=0).astype(sources[0][key].dtype)
     return out
+
+
+def distill_tensors(
+    learner: DDPGLearner,
+    sources: list[dict[str, np.ndarray]],
+    weights: list[float],
+    steps: int = 300,
+    states: int = 4096,
+) -> None:
+    """Soft copy by distillation: train ``learner``'s fresh actor and critic to match the
+    weight-averaged outputs of the ``sources`` (actions, and Q of those actions and of random ones).
+
+    The states are drawn from a Gaussian with the sources' averaged normalizer statistics, so no
+    environment is needed; the learner's normalizers take those averaged statistics too.
+    """
+    config = learner.config
+    teachers = []
+    for tensors in sources:
+        teacher = DDPGLearner(
+            learner.policy.obs_dim, learner.policy.goal_dim, learner.policy.action_dim, 1,
+            learner.buffer.reward_fn, dataclasses.replace(config, buffer_size=1), seed=0,
+            device=str(learner.device),
+        )  # fmt: skip
+        load_learner_tensors(teacher, tensors)
+        teachers.append(teacher)
+    averaged = average_tensors(sources, weights)
+    for name, norm in (("obs_norm", learner.policy.obs_norm), ("goal_norm", learner.policy.goal_norm)):
+        norm.load_state({k: averaged[f"{name}.{k}"] for k in ("sum", "sumsq", "count")})
+    rng = np.random.default_rng(0)
+    obs = learner.policy.obs_norm.mean + learner.policy.obs_norm.std * rng.standard_normal(
+        (states, learner.policy.obs_dim)
+    )
+    goals = learner.policy.goal_norm.mean + learner.policy.goal_norm.std * rng.standard_normal(
+        (states, learner.policy.goal_dim)
+    )
+    total = float(sum(weights))
+    with torch.no_grad():
+        target_u = sum(
+            w / total * t.policy.actor(t.policy.inputs(obs, goals))
+            for t, w in zip(teachers, weights, strict=True)
+        )
+        random_u = torch.rand_like(target_u) * 2 - 1
+        target_q = [
+            sum(
+                w / total * t.critic(torch.cat([t.policy.inputs(obs, goals), u], 1))
+                for t, w in zip(teachers, weights, strict=True)
+            )
+            for u in (target_u, random_u)
+        ]
+    x = learner.policy.inputs(obs, goals)
+    actor_opt = torch.optim.Adam(learner.policy.actor.parameters(), lr=config.lr_actor)
+    critic_opt = torch.optim.Adam(learner.critic.parameters(), lr=config.lr_critic)
+    for _ in range(steps):
+        idx = torch.from_numpy(rng.integers(0, states, config.batch_size))
+        actor_loss = (learner.policy.actor(x[idx]) - target_u[idx]).pow(2).mean()
+        critic_loss = sum(
+            (learner.critic(torch.cat([x[idx], u[idx]], 1)) - q[idx]).pow(2).mean()
+            for u, q in zip((target_u, random_u), target_q, strict=True)
+        )
+        actor_opt.zero_grad()
+        actor_loss.backward()
+        actor_opt.step()
+        critic_opt.zero_grad()
+        critic_loss.backward()
+        critic_opt.step()
+    learner.target_actor.load_state_dict(learner.policy.actor.state_dict())
+    learner.target_critic.load_state_dict(learner.critic.state_dict())

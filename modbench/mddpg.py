@@ -8,7 +8,9 @@ from stored modules (``transfer``):
 
 - ``none``: random initialization (M-DDPG from scratch);
 - ``hard``: copy the most similar compatible module of another task (the thesis' hard copy);
-- ``soft``: similarity-weighted parameter average of the ``soft_k`` most similar compatible ones;
+- ``soft``: combine the ``soft_k`` most similar compatible ones, weighted by similarity, either by
+  distillation (``soft_method="distill"``: a fresh actor and critic regress their weighted outputs)
+  or by parameter averaging (``soft_method="average"``);
 - ``sources={"module": "task:module"}``: use that stored module for that module, whatever the mode
   (the thesis' scenarios name their sources).
 
@@ -27,7 +29,14 @@ import numpy as np
 
 from modbench import __version__
 from modbench.agents import Budget, EvalPoint, OnEpoch
-from modbench.ddpg import DDPGConfig, DDPGLearner, average_tensors, learner_tensors, load_learner_tensors
+from modbench.ddpg import (
+    DDPGConfig,
+    DDPGLearner,
+    average_tensors,
+    distill_tensors,
+    learner_tensors,
+    load_learner_tensors,
+)
 from modbench.errors import ModbenchError
 from modbench.modules import Composer, ModuleView
 from modbench.provenance import git_commit
@@ -39,6 +48,7 @@ from modbench.spec import TaskSpec
 from modbench.training import Episode, train_loop
 
 TRANSFER_MODES = ("none", "hard", "soft")
+SOFT_METHODS = ("distill", "average")
 
 
 class ModularController:
@@ -88,12 +98,17 @@ class MDDPGAgent:
         repo: str | None = None,
         force: bool = False,
         soft_k: int = 2,
+        soft_method: str = "distill",
         save_to: str | None = None,
         **config: Any,
     ) -> None:
         if transfer not in TRANSFER_MODES:
             raise ModbenchError(
                 f"mddpg: unknown transfer {transfer!r}; choose one of {', '.join(TRANSFER_MODES)}"
+            )
+        if soft_method not in SOFT_METHODS:
+            raise ModbenchError(
+                f"mddpg: unknown soft_method {soft_method!r}; choose one of {', '.join(SOFT_METHODS)}"
             )
         if soft_k < 1:
             raise ModbenchError("mddpg: soft_k must be >= 1")
@@ -103,6 +118,7 @@ class MDDPGAgent:
         self.repo = repo
         self.force = force
         self.soft_k = soft_k
+        self.soft_method = soft_method
         self.save_to = save_to
         self.config = DDPGConfig(**config)
         self.choices: list[TransferChoice] = []
@@ -110,7 +126,8 @@ class MDDPGAgent:
     def settings(self) -> dict[str, Any]:
         return {
             "device": self.device, "transfer": self.transfer, "sources": self.sources,
-            "repo": self.repo, "force": self.force, "soft_k": self.soft_k, "save_to": self.save_to,
+            "repo": self.repo, "force": self.force, "soft_k": self.soft_k,
+            "soft_method": self.soft_method, "save_to": self.save_to,
             **asdict(self.config),
         }  # fmt: skip
 
@@ -164,7 +181,8 @@ class MDDPGAgent:
         weighted = [(m, m.score) for m in chosen]
         skipped = self._copy(learner, repository, weighted)
         ids = tuple((m.descriptor.id, round(w / sum(x for _, x in weighted), 6)) for m, w in weighted)
-        return TransferChoice(name, self.transfer, ids, chosen[0].score, skipped)
+        mode = self.transfer if self.transfer == "hard" or len(chosen) == 1 else f"soft-{self.soft_method}"
+        return TransferChoice(name, mode, ids, chosen[0].score, skipped)
 
     def _refuse_unless_forced(self, module: str, match: Match) -> None:
         if match.problems and not self.force:
@@ -178,8 +196,13 @@ class MDDPGAgent:
         self, learner: DDPGLearner, repository: ModuleRepository, weighted: list[tuple[Match, float]]
     ) -> tuple[str, ...]:
         loaded = [repository.load(m.descriptor.id).tensors for m, _ in weighted]
-        tensors = loaded[0] if len(loaded) == 1 else average_tensors(loaded, [w for _, w in weighted])
-        return tuple(load_learner_tensors(learner, tensors, partial=self.force))
+        if len(loaded) == 1:
+            return tuple(load_learner_tensors(learner, loaded[0], partial=self.force))
+        weights = [w for _, w in weighted]
+        if self.soft_method == "distill" and not any(m.problems for m, _ in weighted):
+            distill_tensors(learner, loaded, weights)
+            return ()
+        return tuple(load_learner_tensors(learner, average_tensors(loaded, weights), partial=self.force))
 
     def train(
         self, task_id: str, budget: Budget, seed: int, on_epoch: OnEpoch | None = None

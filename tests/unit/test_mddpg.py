@@ -81,7 +81,7 @@ def test_soft_transfer_averages_the_top_modules(toy_repo, tmp_path):
     agent = make_agent("mddpg", transfer="soft", soft_k=2, repo=str(repo), **SMALL_NETS)
     agent.train("modbench/ToyPush-v0", Budget(epochs=0, test_episodes=1), seed=0)
     reach = next(c for c in agent.run_info()["transfer"] if c["module"] == "reach_object")
-    assert reach["mode"] == "soft" and len(reach["sources"]) == 2
+    assert reach["mode"] == "soft-distill" and len(reach["sources"]) == 2
     assert sum(w for _, w in reach["sources"]) == pytest.approx(1.0)
 
 
