@@ -54,7 +54,7 @@ fidelity-summary: install
 # --- the shipped module repository (issue 4): M-DDPG from scratch on the thesis' source tasks
 SHIPPED := modbench/shipped_modules
 PRETRAIN := reports/reference/pretrain
-PRETRAIN_EPOCHS ?= 10
+PRETRAIN_EPOCHS ?= 3
 .PHONY: pretrain
 pretrain: install
 	$(BIN)/modbench train --agent mddpg --task modbench/FetchReach-v0 --epochs 5 --cycles 10 --seed 0 \
