@@ -260,13 +260,19 @@ def _train_with_bar(
 
     from modbench.run import train_run
 
-    with tqdm(total=budget.epochs + 1, desc=f"{agent} {task} seed {seed}", unit="epoch") as bar:
+    bars: list[tqdm] = []  # opened at the first evaluation: set-up errors print one clean line
 
-        def on_epoch(point: EvalPoint) -> None:
-            bar.set_postfix(epoch=point.epoch, success=f"{point.success_rate:.2f}", steps=point.env_steps)
-            bar.update()
+    def on_epoch(point: EvalPoint) -> None:
+        if not bars:
+            bars.append(tqdm(total=budget.epochs + 1, desc=f"{agent} {task} seed {seed}", unit="epoch"))
+        bars[0].set_postfix(epoch=point.epoch, success=f"{point.success_rate:.2f}", steps=point.env_steps)
+        bars[0].update()
 
+    try:
         return train_run(agent, settings, task, budget, seed, out, on_epoch, threads=torch_threads())
+    finally:
+        for bar in bars:
+            bar.close()
 
 
 def torch_threads() -> int:

@@ -80,6 +80,7 @@ def test_train_writes_config_provenance_and_curve(tmp_path):
         (["--set", "polyak=1.5"], "polyak"),
         (["--set", "learning_rat=0.1"], "bad setting"),
         (["--set", "oops"], "KEY=VALUE"),
+        (["--device", "cuda"], "CUDA is not available"),
     ],
 )
 def test_train_bad_input_is_one_line_and_exit_2(tmp_path, args, message):
