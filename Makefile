@@ -57,6 +57,8 @@ PRETRAIN := reports/reference/pretrain
 PRETRAIN_EPOCHS ?= 3
 .PHONY: pretrain
 pretrain: install
+	$(BIN)/modbench train --agent mddpg --task modbench/ToyReach-v0 --epochs 5 --cycles 10 --seed 0 \
+	  --set transfer=none --set save_to=$(SHIPPED) --out $(PRETRAIN)/ToyReach-v0
 	$(BIN)/modbench train --agent mddpg --task modbench/FetchReach-v0 --epochs 5 --cycles 10 --seed 0 \
 	  --set transfer=none --set save_to=$(SHIPPED) --out $(PRETRAIN)/FetchReach-v0
 	for task in FetchPush-v0 FetchPickAndPlace-v0; do \

@@ -294,6 +294,34 @@ def cmd_train(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_run(args: argparse.Namespace) -> int:
+    from tqdm import tqdm
+
+    from modbench.matrix import load_matrix
+    from modbench.runner import run_matrix
+
+    if args.backend != "local":
+        raise ModbenchError(f"backend {args.backend!r} is not implemented yet; use --backend local")
+    matrix = load_matrix(args.matrix)
+    results = Path(args.results or f"results/{matrix.name}")
+    total = len(matrix.runs())
+    seeds = list(matrix.seeds)
+    scenarios = len(matrix.scenarios)
+    print(f"matrix {matrix.name}: {total} runs ({scenarios} scenario(s), seeds {seeds}) -> {results}")
+    with tqdm(total=total, desc=f"{matrix.name}", unit="run") as bar:
+        report = run_matrix(matrix, results, args.workers, on_finish=lambda spec, ok: bar.update())
+        bar.update(len(report.skipped))
+    print(
+        f"{len(report.finished)} run(s) finished, {len(report.skipped)} already done (skipped), "
+        f"{len(report.failed)} failed, {len(report.redone_corrupt)} corrupted and redone"
+    )
+    for key in report.redone_corrupt:
+        print(f"  redone (its files were corrupted): {results / key}")
+    for key, error in report.failed.items():
+        print(f"  FAILED {results / key}: {error} (details in error.txt)")
+    return 1 if report.failed else 0
+
+
 def cmd_scenario(args: argparse.Namespace) -> int:
     import torch
 
@@ -413,6 +441,20 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--repo", help="module repository of the mddpg arms (default: the shipped one)")
     _add_budget_arguments(p)
     p.set_defaults(func=cmd_scenario)
+
+    p = sub.add_parser(
+        "run",
+        help="run a matrix (agents x scenarios x seeds) or a profile; finished runs are skipped",
+        description="Run every run of a matrix file or shipped profile (smoke, ...) that is not finished "
+        "yet, in a pool of worker processes; each run gets its own directory under --results.",
+    )
+    p.add_argument("matrix", help="matrix TOML file, or a profile name (see modbench/profiles)")
+    p.add_argument(
+        "--workers", type=_positive, default=os.cpu_count() or 1, help="worker processes (default: cores)"
+    )
+    p.add_argument("--results", help="results folder (default results/MATRIX-NAME)")
+    p.add_argument("--backend", default="local", help="local (default); ray is not implemented yet")
+    p.set_defaults(func=cmd_run)
 
     repo = sub.add_parser("repo", help="the module repository: list, show, remove trained modules")
     repo_sub = repo.add_subparsers(dest="what", required=True, metavar="WHAT", parser_class=_Parser)

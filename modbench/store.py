@@ -41,7 +41,10 @@ def write_json(path: Path, data: Any) -> None:
 
 
 def curve_csv(points: list[EvalPoint]) -> str:
-    rows = [p.row() for p in points]
+    return rows_csv([p.row() for p in points])
+
+
+def rows_csv(rows: list[dict[str, Any]]) -> str:
     columns = list(rows[0]) if rows else []
     for row in rows:
         columns += [c for c in row if c not in columns]
@@ -59,3 +62,70 @@ def write_curve(run_dir: Path, points: list[EvalPoint]) -> None:
 def read_curve(run_dir: Path) -> list[dict[str, float]]:
     with open(run_dir / CURVE_FILE, encoding="utf-8", newline="") as handle:
         return [{k: float(v) for k, v in row.items()} for row in csv.DictReader(handle)]
+
+
+# --- the results store of a matrix: one directory per run, DONE written last ---------------------
+
+DONE_FILE = "DONE"
+ERROR_FILE = "error.txt"
+RUN_INFO_FILE = "run_info.json"
+
+
+class CorruptRunError(Exception):
+    """A run directory claims to be done but its files cannot be read."""
+
+
+def write_finished_run(
+    run_dir: Path,
+    config: dict[str, Any],
+    provenance: dict[str, Any],
+    rows: list[dict[str, Any]],
+    run_info: dict[str, Any],
+) -> None:
+    """Write a finished run: config, provenance, curve and run info, then DONE last."""
+    (run_dir / DONE_FILE).unlink(missing_ok=True)
+    (run_dir / ERROR_FILE).unlink(missing_ok=True)
+    write_json(run_dir / CONFIG_FILE, config)
+    write_json(run_dir / PROVENANCE_FILE, provenance)
+    atomic_write_text(run_dir / CURVE_FILE, rows_csv(rows))
+    if run_info:
+        write_json(run_dir / RUN_INFO_FILE, run_info)
+    atomic_write_text(run_dir / DONE_FILE, "done\n")
+
+
+def write_failed_run(run_dir: Path, config: dict[str, Any], error: str) -> None:
+    (run_dir / DONE_FILE).unlink(missing_ok=True)
+    write_json(run_dir / CONFIG_FILE, config)
+    atomic_write_text(run_dir / ERROR_FILE, error)
+
+
+def finished_curve(run_dir: Path) -> list[dict[str, float]]:
+    """The curve of a finished run; ``CorruptRunError`` if DONE is there but the files are not sound."""
+    try:
+        rows = read_curve(run_dir)
+        json.loads((run_dir / CONFIG_FILE).read_text(encoding="utf-8"))
+    except (OSError, ValueError, KeyError, csv.Error) as error:
+        raise CorruptRunError(f"{run_dir}: unreadable run files ({error})") from None
+    if not rows or rows[0].get("epoch") != 0.0:
+        raise CorruptRunError(f"{run_dir}: curve.csv has no rows or does not start at epoch 0")
+    return rows
+
+
+def is_finished(run_dir: Path) -> bool:
+    return (run_dir / DONE_FILE).exists()
+
+
+def load_results(root: Path) -> Any:
+    """Every finished run under ``root`` as one long pandas DataFrame (one row per run and epoch)."""
+    import pandas as pd
+
+    frames = []
+    for done in sorted(root.glob(f"*/{DONE_FILE}")):
+        run_dir = done.parent
+        config = json.loads((run_dir / CONFIG_FILE).read_text(encoding="utf-8"))
+        frame = pd.DataFrame(finished_curve(run_dir))
+        for key in ("scenario", "arm", "agent", "task", "seed"):
+            frame.insert(0, key, config.get(key))
+        frame.insert(0, "run", run_dir.name)
+        frames.append(frame)
+    return pd.concat(frames, ignore_index=True) if frames else pd.DataFrame()

@@ -9,6 +9,7 @@ from modbench.agents import Budget, make_agent
 from modbench.repository import SHIPPED, ModuleRepository
 
 SOURCES = {
+    "modbench/ToyReach-v0:reach",
     "modbench/FetchReach-v0:reach",
     "modbench/FetchPush-v0:reach_object",
     "modbench/FetchPush-v0:push",
@@ -22,13 +23,13 @@ def test_shipped_repository_holds_the_source_tasks_modules():
     assert {d.ref for d in descriptors} == SOURCES
     for d in descriptors:
         ModuleRepository(SHIPPED).load(d.id)  # every sha256 checks out
-        if d.skill == "reach":
+        if d.skill == "reach" and d.simulator == "gymnasium-robotics":
             assert d.final_success >= 0.9, d.id
 
 
 def test_repo_ls_and_similarity_on_the_shipped_repository():
     ls = subprocess.run([sys.executable, "-m", "modbench", "repo", "ls"], capture_output=True, text=True)
-    assert ls.returncode == 0 and "5 module(s)" in ls.stdout
+    assert ls.returncode == 0 and "6 module(s)" in ls.stdout
     sim = subprocess.run(
         [sys.executable, "-m", "modbench", "similarity", "modbench/FetchPush-v0"],
         capture_output=True,

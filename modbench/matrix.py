@@ -1,0 +1,137 @@
+"""Experiment matrices as data: scenarios x arms x seeds at one budget, parsed from TOML.
+
+A matrix file (see ``modbench/profiles/*.toml``) has the keys ``name``, ``description``,
+``scenarios`` (names from the scenario files), optional ``arms`` (to keep only some arms),
+``seeds``, a ``[budget]`` table (the fields of ``modbench.agents.Budget``) and an optional
+``[settings]`` table merged into every arm's settings. Everything is validated on load: an
+unknown key, scenario, arm or a bad value is refused with the file, the key and the choices.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from modbench.agents import Budget
+from modbench.errors import ModbenchError
+from modbench.scenarios import Scenario, load_scenarios
+
+PROFILES = Path(__file__).resolve().parent / "profiles"
+MATRIX_KEYS = {"name", "description", "scenarios", "arms", "seeds", "budget", "settings"}
+BUDGET_KEYS = {f.name for f in dataclasses.fields(Budget)}
+
+
+@dataclass(frozen=True)
+class RunSpec:
+    """One run of a matrix: an arm of a scenario, with one seed, at the matrix's budget."""
+
+    scenario: str
+    arm: str
+    agent: str
+    task: str
+    seed: int
+    budget: Budget
+    settings: dict[str, Any] = field(default_factory=dict, hash=False)
+
+    def config(self) -> dict[str, Any]:
+        return {
+            "scenario": self.scenario, "arm": self.arm, "agent": self.agent, "task": self.task,
+            "seed": self.seed, "budget": dataclasses.asdict(self.budget), "settings": self.settings,
+        }  # fmt: skip
+
+    @property
+    def key(self) -> str:
+        """Deterministic run id: scenario, arm, seed and a hash of the resolved config."""
+        digest = hashlib.sha256(json.dumps(self.config(), sort_keys=True).encode()).hexdigest()[:10]
+        return f"{self.scenario}.{self.arm}.seed{self.seed}.{digest}"
+
+
+@dataclass(frozen=True)
+class Matrix:
+    name: str
+    description: str
+    scenarios: tuple[Scenario, ...]
+    seeds: tuple[int, ...]
+    budget: Budget
+    arms: tuple[str, ...] | None = None
+    settings: dict[str, Any] = field(default_factory=dict, hash=False)
+
+    def runs(self) -> list[RunSpec]:
+        out = []
+        for scenario in self.scenarios:
+            for arm in scenario.arms:
+                if self.arms is not None and arm.name not in self.arms:
+                    continue
+                settings = {**self.settings, **arm.settings}
+                for seed in self.seeds:
+                    out.append(
+                        RunSpec(
+                            scenario.name, arm.name, arm.agent, scenario.target, seed, self.budget, settings
+                        )
+                    )
+        return out
+
+
+def resolve_matrix_path(name_or_path: str) -> Path:
+    """A matrix file, or the name of a shipped profile (``smoke``, ...)."""
+    path = Path(name_or_path)
+    if path.suffix == ".toml" or path.exists():
+        return path
+    profile = PROFILES / f"{name_or_path}.toml"
+    if not profile.exists():
+        choices = ", ".join(sorted(p.stem for p in PROFILES.glob("*.toml")))
+        raise ModbenchError(f"no matrix file or profile {name_or_path!r}; profiles: {choices}")
+    return profile
+
+
+def load_matrix(name_or_path: str) -> Matrix:
+    path = resolve_matrix_path(name_or_path)
+    try:
+        data = tomllib.loads(path.read_text(encoding="utf-8"))
+    except OSError as error:
+        raise ModbenchError(f"{path}: cannot read the matrix ({error})") from None
+    except tomllib.TOMLDecodeError as error:
+        raise ModbenchError(f"{path}: not valid TOML ({error})") from None
+    unknown = sorted(set(data) - MATRIX_KEYS)
+    if unknown:
+        raise ModbenchError(f"{path}: unknown key(s) {unknown}; valid keys: {sorted(MATRIX_KEYS)}")
+    known = load_scenarios()
+    names = data.get("scenarios", [])
+    if not isinstance(names, list) or not names:
+        raise ModbenchError(f"{path}: scenarios must be a non-empty list; choose from: {', '.join(known)}")
+    for name in names:
+        if name not in known:
+            raise ModbenchError(
+                f"{path}: scenarios: unknown scenario {name!r}; choose from: {', '.join(known)}"
+            )
+    scenarios = tuple(known[n] for n in names)
+    arms = data.get("arms")
+    if arms is not None:
+        valid = sorted({a.name for s in scenarios for a in s.arms})
+        bad = [a for a in arms if a not in valid]
+        if bad:
+            raise ModbenchError(f"{path}: arms: unknown arm(s) {bad}; the scenarios have: {', '.join(valid)}")
+        arms = tuple(arms)
+    seeds = data.get("seeds", [0])
+    if not isinstance(seeds, list) or not seeds or any(not isinstance(s, int) or s < 0 for s in seeds):
+        raise ModbenchError(f"{path}: seeds must be a non-empty list of integers >= 0, got {seeds!r}")
+    budget_table = data.get("budget", {})
+    bad_budget = sorted(set(budget_table) - BUDGET_KEYS)
+    if bad_budget:
+        raise ModbenchError(f"{path}: budget: unknown key(s) {bad_budget}; valid keys: {sorted(BUDGET_KEYS)}")
+    try:
+        budget = Budget(**budget_table)
+    except ModbenchError as error:
+        raise ModbenchError(f"{path}: {error}") from None
+    settings = data.get("settings", {})
+    if not isinstance(settings, dict):
+        raise ModbenchError(f"{path}: settings must be a table")
+    return Matrix(
+        str(data.get("name", path.stem)), str(data.get("description", "")), scenarios,
+        tuple(dict.fromkeys(seeds)), budget, arms, settings,
+    )  # fmt: skip

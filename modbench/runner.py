@@ -1,0 +1,113 @@
+"""Runs a matrix on this machine: skips finished runs, runs the rest in a process pool.
+
+The driver is the only writer of the results store: workers train and return their curve, the
+driver writes each run's directory (config, provenance, curve, run info, DONE last). A run that
+fails writes its error and the matrix goes on. A finished run whose files are corrupted is
+reported by name and redone; nothing else is touched.
+"""
+
+from __future__ import annotations
+
+import logging
+import multiprocessing
+import traceback
+from collections.abc import Callable
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from modbench.matrix import Matrix, RunSpec
+from modbench.store import (
+    CorruptRunError,
+    finished_curve,
+    is_finished,
+    write_failed_run,
+    write_finished_run,
+)
+
+log = logging.getLogger(__name__)
+
+
+@dataclass
+class MatrixReport:
+    total: int
+    skipped: list[str] = field(default_factory=list)
+    finished: list[str] = field(default_factory=list)
+    failed: dict[str, str] = field(default_factory=dict)
+    redone_corrupt: list[str] = field(default_factory=list)
+
+
+def _init_worker() -> None:
+    import torch
+
+    from modbench.registry import load_builtin_agents, load_builtin_tasks
+
+    torch.set_num_threads(1)
+    load_builtin_tasks()
+    load_builtin_agents()
+
+
+def execute(spec: RunSpec) -> dict[str, Any]:
+    """Train one run (in a worker); returns what the driver writes, or the error."""
+    from modbench.agents import make_agent
+    from modbench.provenance import provenance
+
+    try:
+        agent = make_agent(spec.agent, **spec.settings)
+        curve = agent.train(spec.task, spec.budget, spec.seed)
+        return {
+            "rows": [p.row() for p in curve],
+            "run_info": agent.run_info(),
+            "resolved_settings": agent.settings(),
+            "provenance": provenance(),
+        }
+    except Exception as error:  # noqa: BLE001 - a failed run is recorded, the matrix goes on
+        return {"error": f"{type(error).__name__}: {error}\n\n{traceback.format_exc()}"}
+
+
+def pending_runs(matrix: Matrix, results: Path, report: MatrixReport) -> list[RunSpec]:
+    todo = []
+    for spec in matrix.runs():
+        run_dir = results / spec.key
+        if is_finished(run_dir):
+            try:
+                finished_curve(run_dir)
+                report.skipped.append(spec.key)
+                continue
+            except CorruptRunError as error:
+                log.warning("%s; redoing the run", error)
+                report.redone_corrupt.append(spec.key)
+        todo.append(spec)
+    return todo
+
+
+def run_matrix(
+    matrix: Matrix,
+    results: Path,
+    workers: int,
+    on_finish: Callable[[RunSpec, bool], None] | None = None,
+) -> MatrixReport:
+    specs = matrix.runs()
+    report = MatrixReport(total=len(specs))
+    todo = pending_runs(matrix, results, report)
+    if not todo:
+        return report
+    context = multiprocessing.get_context("spawn")
+    with ProcessPoolExecutor(max_workers=workers, mp_context=context, initializer=_init_worker) as pool:
+        futures = {pool.submit(execute, spec): spec for spec in todo}
+        for future in as_completed(futures):
+            spec = futures[future]
+            result = future.result()
+            run_dir = results / spec.key
+            config = {**spec.config(), "matrix": matrix.name}
+            if "error" in result:
+                write_failed_run(run_dir, config, result["error"])
+                report.failed[spec.key] = result["error"].splitlines()[0]
+            else:
+                config["resolved_settings"] = result["resolved_settings"]
+                write_finished_run(run_dir, config, result["provenance"], result["rows"], result["run_info"])
+                report.finished.append(spec.key)
+            if on_finish is not None:
+                on_finish(spec, "error" not in result)
+    return report

@@ -1,0 +1,81 @@
+"""Matrices as data, the results store and the local runner, on the toy smoke profile."""
+
+import subprocess
+import sys
+
+import pytest
+
+from modbench.errors import ModbenchError
+from modbench.matrix import load_matrix
+from modbench.runner import run_matrix
+from modbench.store import DONE_FILE, ERROR_FILE, load_results
+
+
+def _write(tmp_path, text):
+    path = tmp_path / "m.toml"
+    path.write_text(text)
+    return str(path)
+
+
+@pytest.mark.parametrize(
+    ("text", "message"),
+    [
+        ("scenarios = [", "not valid TOML"),
+        ('scenarios = ["toy-push"]\ncolour = "red"', "unknown key(s) ['colour']"),
+        ('scenarios = ["toy-pull"]', "unknown scenario 'toy-pull'"),
+        ('scenarios = ["toy-push"]\narms = ["mddpg-from-mars"]', "unknown arm(s) ['mddpg-from-mars']"),
+        ('scenarios = ["toy-push"]\nseeds = [0, -1]', "seeds must be a non-empty list of integers >= 0"),
+        ('scenarios = ["toy-push"]\n[budget]\ncycles = 0', "cycles must be an integer >= 1"),
+        ('scenarios = ["toy-push"]\n[budget]\ncylces = 3', "budget: unknown key(s) ['cylces']"),
+    ],
+)
+def test_malformed_matrices_are_refused_with_file_and_key(tmp_path, text, message):
+    path = _write(tmp_path, text)
+    with pytest.raises(ModbenchError, match=r"m\.toml") as error:
+        load_matrix(path)
+    assert message in str(error.value)
+    result = subprocess.run([sys.executable, "-m", "modbench", "run", path], capture_output=True, text=True)
+    assert result.returncode == 2 and message in result.stderr
+    assert len(result.stderr.strip().splitlines()) == 1
+
+
+def test_run_keys_are_deterministic_and_change_with_the_config():
+    first, second = load_matrix("smoke").runs(), load_matrix("smoke").runs()
+    assert [r.key for r in first] == [r.key for r in second]
+    assert len({r.key for r in first}) == len(first) == 4
+    assert all(r.key.startswith(f"{r.scenario}.{r.arm}.seed{r.seed}.") for r in first)
+
+
+@pytest.mark.slow
+def test_smoke_matrix_runs_skips_finished_runs_and_redoes_corrupted_ones(tmp_path):
+    matrix = load_matrix("smoke")
+    report = run_matrix(matrix, tmp_path, workers=2)
+    assert len(report.finished) == 4 and not report.failed
+    frame = load_results(tmp_path)
+    assert set(frame["run"]) == {r.key for r in matrix.runs()}
+    assert set(frame["arm"]) == {"mddpg-from-reach", "ddpg_her-scratch"}
+    stamps = {p: p.stat().st_mtime_ns for p in tmp_path.rglob("*") if p.is_file()}
+
+    again = run_matrix(matrix, tmp_path, workers=2)
+    assert again.finished == [] and len(again.skipped) == 4
+
+    victim = tmp_path / matrix.runs()[0].key / "curve.csv"
+    victim.write_text("epoch,env_steps\nnot,numbers\n")
+    redo = run_matrix(matrix, tmp_path, workers=1)
+    assert redo.redone_corrupt == [matrix.runs()[0].key] and redo.finished == [matrix.runs()[0].key]
+    untouched = {p: t for p, t in stamps.items() if matrix.runs()[0].key not in str(p)}
+    assert all(p.stat().st_mtime_ns == t for p, t in untouched.items())
+
+
+@pytest.mark.slow
+def test_a_failing_run_records_its_error_and_the_matrix_goes_on(tmp_path):
+    path = _write(
+        tmp_path,
+        'scenarios = ["toy-push"]\nseeds = [0]\n[settings]\nrepo = "/nonexistent/repository"\n'
+        "[budget]\nepochs = 1\ncycles = 1\nupdates_per_cycle = 2\ntest_episodes = 1\n",
+    )
+    report = run_matrix(load_matrix(path), tmp_path / "results", workers=1)
+    assert len(report.failed) == 2  # mddpg: no such stored module; ddpg_her: no 'repo' setting
+    for key in report.failed:
+        run_dir = tmp_path / "results" / key
+        assert (run_dir / ERROR_FILE).exists() and not (run_dir / DONE_FILE).exists()
