@@ -7,6 +7,7 @@ The module graph is still followed during rollouts, only to report per-module su
 from __future__ import annotations
 
 from dataclasses import asdict
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -45,7 +46,12 @@ class DDPGHerAgent:
         return {}
 
     def train(
-        self, task_id: str, budget: Budget, seed: int, on_epoch: OnEpoch | None = None
+        self,
+        task_id: str,
+        budget: Budget,
+        seed: int,
+        on_epoch: OnEpoch | None = None,
+        checkpoint: Path | None = None,
     ) -> list[EvalPoint]:
         spec = task_spec(task_id)
         env, eval_env = make_task(task_id), make_task(task_id)
@@ -64,8 +70,9 @@ class DDPGHerAgent:
         batch = self.config.batch_size * budget.workers_equivalent
         try:
             return train_loop(
-                env, eval_env, Composer(spec), MonolithicController(learner), budget, seed, batch, on_epoch
-            )
+                env, eval_env, Composer(spec), MonolithicController(learner), budget, seed, batch, on_epoch,
+                checkpoint,
+            )  # fmt: skip
         finally:
             env.close()
             eval_env.close()

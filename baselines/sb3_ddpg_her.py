@@ -11,11 +11,12 @@ the first cycle's episodes.
 Not matched (SB3 has no such option): no observation/goal normalizer (VecNormalize would also
 normalize the goals HER relabels), no 30% random actions, no action L2 penalty, no clipping of
 the target to [-1/(1-gamma), 0]; target networks move after every update with ``tau`` (0.05,
-i.e. polyak 0.95) instead of once per cycle.
+i.e. polyak 0.95) instead of once per cycle. No checkpoints: an interrupted run starts over.
 """
 
 from __future__ import annotations
 
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -58,7 +59,12 @@ class SB3DDPGHerAgent:
         return {}
 
     def train(
-        self, task_id: str, budget: Budget, seed: int, on_epoch: OnEpoch | None = None
+        self,
+        task_id: str,
+        budget: Budget,
+        seed: int,
+        on_epoch: OnEpoch | None = None,
+        checkpoint: Path | None = None,
     ) -> list[EvalPoint]:
         import time
 

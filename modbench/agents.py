@@ -8,6 +8,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
+from pathlib import Path
 from typing import Any, Protocol
 
 from modbench.errors import ModbenchError, UnknownNameError
@@ -70,10 +71,19 @@ OnEpoch = Callable[[EvalPoint], None]
 
 
 class Agent(Protocol):
-    """Trains on one task from its own initialization and reports an ``EvalPoint`` per epoch."""
+    """Trains on one task from its own initialization and reports an ``EvalPoint`` per epoch.
+
+    With ``checkpoint`` (a folder), an agent that supports it saves its state there after every
+    epoch and resumes from a checkpoint it finds there.
+    """
 
     def train(
-        self, task_id: str, budget: Budget, seed: int, on_epoch: OnEpoch | None = None
+        self,
+        task_id: str,
+        budget: Budget,
+        seed: int,
+        on_epoch: OnEpoch | None = None,
+        checkpoint: Path | None = None,
     ) -> list[EvalPoint]: ...
 
     def settings(self) -> dict[str, Any]:

@@ -205,7 +205,12 @@ class MDDPGAgent:
         return tuple(load_learner_tensors(learner, average_tensors(loaded, weights), partial=self.force))
 
     def train(
-        self, task_id: str, budget: Budget, seed: int, on_epoch: OnEpoch | None = None
+        self,
+        task_id: str,
+        budget: Budget,
+        seed: int,
+        on_epoch: OnEpoch | None = None,
+        checkpoint: Path | None = None,
     ) -> list[EvalPoint]:
         spec = task_spec(task_id)
         composer = Composer(spec)
@@ -228,8 +233,9 @@ class MDDPGAgent:
         batch = self.config.batch_size * budget.workers_equivalent
         try:
             curve = train_loop(
-                env, eval_env, composer, ModularController(views, learners), budget, seed, batch, on_epoch
-            )
+                env, eval_env, composer, ModularController(views, learners), budget, seed, batch, on_epoch,
+                checkpoint,
+            )  # fmt: skip
         finally:
             env.close()
             eval_env.close()

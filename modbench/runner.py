@@ -1,8 +1,10 @@
 """Runs a matrix on this machine: skips finished runs, runs the rest in a process pool.
 
 The driver is the only writer of the results store: workers train and return their curve, the
-driver writes each run's directory (config, provenance, curve, run info, DONE last). A run that
-fails writes its error and the matrix goes on. A finished run whose files are corrupted is
+driver writes each run's directory (config, provenance, curve, run info, DONE last). Workers
+checkpoint their run after every epoch under ``.checkpoints/``; a run interrupted part-way resumes
+from its checkpoint and ends with the same curve. A run that fails writes its error and the
+matrix goes on. A finished run whose files are corrupted is
 reported by name and redone; nothing else is touched.
 """
 
@@ -10,6 +12,7 @@ from __future__ import annotations
 
 import logging
 import multiprocessing
+import shutil
 import traceback
 from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor, as_completed
@@ -27,6 +30,8 @@ from modbench.store import (
 )
 
 log = logging.getLogger(__name__)
+#: Scratch folder of in-progress runs' checkpoints, inside the results folder.
+CHECKPOINTS = ".checkpoints"
 
 
 @dataclass
@@ -48,15 +53,18 @@ def _init_worker() -> None:
     load_builtin_agents()
 
 
-def execute(spec: RunSpec) -> dict[str, Any]:
-    """Train one run (in a worker); returns what the driver writes, or the error."""
+def execute(spec: RunSpec, checkpoint: Path | None = None) -> dict[str, Any]:
+    """Train one run (in a worker), resuming from ``checkpoint`` if one is there; returns what
+    the driver writes, or the error."""
     from modbench.agents import make_agent
     from modbench.provenance import provenance
 
     try:
         agent = make_agent(spec.agent, **spec.settings)
-        curve = agent.train(spec.task, spec.budget, spec.seed)
+        resumed = _checkpoint_epoch(checkpoint)
+        curve = agent.train(spec.task, spec.budget, spec.seed, checkpoint=checkpoint)
         return {
+            "resumed_from_epoch": resumed,
             "rows": [p.row() for p in curve],
             "run_info": agent.run_info(),
             "resolved_settings": agent.settings(),
@@ -64,6 +72,16 @@ def execute(spec: RunSpec) -> dict[str, Any]:
         }
     except Exception as error:  # noqa: BLE001 - a failed run is recorded, the matrix goes on
         return {"error": f"{type(error).__name__}: {error}\n\n{traceback.format_exc()}"}
+
+
+def _checkpoint_epoch(checkpoint: Path | None) -> int | None:
+    """The epoch of the checkpoint a run will resume from, or None."""
+    import json
+
+    meta = checkpoint / "state.json" if checkpoint is not None else None
+    if meta is None or not meta.exists():
+        return None
+    return int(json.loads(meta.read_text(encoding="utf-8"))["counters"]["epoch"])
 
 
 def pending_runs(matrix: Matrix, results: Path, report: MatrixReport) -> list[RunSpec]:
@@ -93,9 +111,10 @@ def run_matrix(
     todo = pending_runs(matrix, results, report)
     if not todo:
         return report
+    checkpoints = results / CHECKPOINTS
     context = multiprocessing.get_context("spawn")
     with ProcessPoolExecutor(max_workers=workers, mp_context=context, initializer=_init_worker) as pool:
-        futures = {pool.submit(execute, spec): spec for spec in todo}
+        futures = {pool.submit(execute, spec, checkpoints / spec.key): spec for spec in todo}
         for future in as_completed(futures):
             spec = futures[future]
             result = future.result()
@@ -106,7 +125,9 @@ def run_matrix(
                 report.failed[spec.key] = result["error"].splitlines()[0]
             else:
                 config["resolved_settings"] = result["resolved_settings"]
+                config["resumed_from_epoch"] = result["resumed_from_epoch"]
                 write_finished_run(run_dir, config, result["provenance"], result["rows"], result["run_info"])
+                shutil.rmtree(checkpoints / spec.key, ignore_errors=True)
                 report.finished.append(spec.key)
             if on_finish is not None:
                 on_finish(spec, "error" not in result)

@@ -57,6 +57,10 @@ class GoalTask(gymnasium.Env[Observation, np.ndarray]):
         """Sparse reward, ``(..., 3), (..., 3) -> (...)`` float32: 0 within the threshold, else -1."""
         return sparse_reward(achieved_goal, desired_goal, self.task_spec.distance_threshold)
 
+    def random_generators(self) -> list[np.random.Generator]:
+        """Every generator the task draws from between resets (saved in checkpoints)."""
+        return [self.np_random]
+
     def compute_success(self, achieved_goal: np.ndarray, desired_goal: np.ndarray) -> np.ndarray:
         """``(..., 3), (..., 3) -> (...)`` bool."""
         return goal_distance(achieved_goal, desired_goal) < self.task_spec.distance_threshold

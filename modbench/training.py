@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any, Protocol
 
 import gymnasium
@@ -119,24 +120,52 @@ def train_loop(
     seed: int,
     batch_size: int,
     on_epoch: OnEpoch | None = None,
+    checkpoint: Path | None = None,
 ) -> list[EvalPoint]:
-    """Epochs of (collect, store, update, move targets) cycles, each followed by an evaluation."""
+    """Epochs of (collect, store, update, move targets) cycles, each followed by an evaluation.
+
+    With ``checkpoint`` (a folder), the run's whole state is saved there after every epoch and,
+    if a checkpoint is already there, the run resumes from it and gives the same curve as an
+    uninterrupted run (wall seconds aside).
+    """
+    from modbench.checkpoint import load_checkpoint, save_checkpoint
+
     explore_rng = np.random.default_rng(np.random.SeedSequence([seed, 1]))
     env.reset(seed=seed)
     env.action_space.seed(seed)
     eval_env.reset(seed=seed + 1_000_003)
-    start = time.perf_counter()
-    env_steps = updates = 0
+    envs = {"train": env, "eval": eval_env}
+    counters = {"epoch": 0, "env_steps": 0, "updates": 0, "wall_s": 0.0}
+    curve: list[EvalPoint] = []
+    restored = load_checkpoint(checkpoint, controller.learners, explore_rng, envs) if checkpoint else None
+    if restored is not None:
+        counters, curve = restored
+        if on_epoch is not None:
+            for point in curve:
+                on_epoch(point)
+    start = time.perf_counter() - float(counters["wall_s"])
+    env_steps, updates = int(counters["env_steps"]), int(counters["updates"])
 
     def record(epoch: int) -> EvalPoint:
         success, ret, module = evaluate(eval_env, composer, controller, budget.test_episodes)
         point = EvalPoint(epoch, env_steps, updates, time.perf_counter() - start, success, ret, module)
         if on_epoch is not None:
             on_epoch(point)
+        curve.append(point)
+        if checkpoint is not None:
+            state = {"epoch": epoch, "env_steps": env_steps, "updates": updates, "wall_s": point.wall_s}
+            save_checkpoint(checkpoint, controller.learners, explore_rng, envs, state, curve)
         return point
 
-    curve = [record(0)]
-    for epoch in range(1, budget.epochs + 1):
+    if not curve:
+        record(0)
+    if (
+        budget.stop_at_success is not None
+        and curve[-1].epoch > 0
+        and curve[-1].success_rate >= budget.stop_at_success
+    ):
+        return curve
+    for epoch in range(int(counters["epoch"]) + 1, budget.epochs + 1):
         for _ in range(budget.cycles):
             episodes = [
                 run_episode(env, composer, controller, explore_rng) for _ in range(budget.episodes_per_cycle)
@@ -157,7 +186,7 @@ def train_loop(
             check_finite(losses[-len(controller.learners) :], epoch)
             for learner in controller.learners:
                 learner.update_targets()
-        curve.append(record(epoch))
+        record(epoch)
         if budget.stop_at_success is not None and curve[-1].success_rate >= budget.stop_at_success:
             break
     return curve

@@ -168,3 +168,28 @@ def test_workers_equivalent_scales_only_rollouts_and_batch(monkeypatch):
     monkeypatch.setattr(DDPGLearner, "update", spy)
     _curve(0, two)
     assert set(seen) == {64}  # 2 x batch_size 32
+
+
+@pytest.mark.parametrize("agent_name", ["ddpg_her", "mddpg"])
+def test_a_run_resumed_from_its_checkpoint_ends_with_the_same_curve(tmp_path, agent_name):
+    settings = {"hidden": (32, 32), "batch_size": 32}
+    if agent_name == "mddpg":
+        settings["transfer"] = "none"
+    task = "modbench/ToyPush-v0" if agent_name == "mddpg" else "modbench/ToyReach-v0"
+    full = dataclasses.replace(SMALL, epochs=3)
+
+    def rows(curve):
+        return [p.row() | {"wall_s": 0.0} for p in curve]
+
+    uninterrupted = rows(make_agent(agent_name, **settings).train(task, full, seed=4))
+    checkpoint = tmp_path / "checkpoint"
+    part = make_agent(agent_name, **settings).train(
+        task, dataclasses.replace(full, epochs=1), 4, checkpoint=checkpoint
+    )
+    assert len(part) == 2 and (checkpoint / "state.safetensors").exists()
+    seen = []
+    resumed = make_agent(agent_name, **settings).train(
+        task, full, 4, on_epoch=seen.append, checkpoint=checkpoint
+    )
+    assert rows(resumed) == uninterrupted
+    assert [p.epoch for p in seen] == [0, 1, 2, 3]  # restored points are reported again

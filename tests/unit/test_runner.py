@@ -1,5 +1,6 @@
 """Matrices as data, the results store and the local runner, on the toy smoke profile."""
 
+import json
 import subprocess
 import sys
 
@@ -79,3 +80,58 @@ def test_a_failing_run_records_its_error_and_the_matrix_goes_on(tmp_path):
     for key in report.failed:
         run_dir = tmp_path / "results" / key
         assert (run_dir / ERROR_FILE).exists() and not (run_dir / DONE_FILE).exists()
+
+
+KILL_MATRIX = """name = "kill"
+scenarios = ["toy-push"]
+seeds = [0, 1]
+[budget]
+epochs = 4
+cycles = 3
+updates_per_cycle = 10
+test_episodes = 3
+"""
+
+
+def _curves(root):
+    frame = load_results(root).drop(columns=["wall_s"])
+    return {run: group.drop(columns=["run"]).to_dict("records") for run, group in frame.groupby("run")}
+
+
+@pytest.mark.slow
+def test_sigkill_part_way_then_rerun_loses_and_redoes_nothing(tmp_path):
+    import os
+    import signal
+    import time
+
+    path = _write(tmp_path, KILL_MATRIX)
+    matrix = load_matrix(path)
+    reference = tmp_path / "reference"
+    run_matrix(matrix, reference, workers=2)
+
+    results = tmp_path / "results"
+    command = [sys.executable, "-m", "modbench", "run", path, "--results", str(results), "--workers", "1"]
+    process = subprocess.Popen(
+        command, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True
+    )
+    deadline = time.monotonic() + 300
+    while time.monotonic() < deadline:
+        done = {p.parent.name for p in results.glob(f"*/{DONE_FILE}")}
+        in_progress = [p for p in results.glob(".checkpoints/*/state.json") if p.parent.name not in done]
+        if done and in_progress:
+            break
+        time.sleep(0.02)
+    os.killpg(process.pid, signal.SIGKILL)
+    process.wait()
+    finished_before = {p.parent.name: p.stat().st_mtime_ns for p in results.glob(f"*/{DONE_FILE}")}
+    assert 1 <= len(finished_before) < len(matrix.runs())
+
+    report = run_matrix(matrix, results, workers=1)
+    assert set(report.skipped) == set(finished_before)  # nothing finished was recomputed
+    assert all((results / k / DONE_FILE).stat().st_mtime_ns == t for k, t in finished_before.items())
+    assert {p.parent.name for p in results.glob(f"*/{DONE_FILE}")} == {r.key for r in matrix.runs()}
+    resumed = [
+        json.loads((results / k / "config.json").read_text())["resumed_from_epoch"] for k in report.finished
+    ]
+    assert any(epoch is not None for epoch in resumed)  # the killed run went on from its checkpoint
+    assert _curves(results) == _curves(reference)  # resumed runs end with the uninterrupted curves
