@@ -25,10 +25,11 @@ check: install
 	$(BIN)/ruff format --check modbench tasks baselines tests
 	$(BIN)/mypy
 
+# The matrix of the profile (default: thesis Scenarios 1 and 2) into results/$(PROFILE); finished
+# runs are skipped, so an interrupted benchmark goes on where it stopped. (The report comes with
+# the report issue.)
 benchmark: install
-	@echo "make benchmark: NOT IMPLEMENTED YET - the experiment runner (issue 5) has not landed." >&2
-	@echo "Available now: '$(BIN)/modbench tasks', '$(BIN)/modbench check TASK', '$(BIN)/modbench perf adapters'." >&2
-	@exit 1
+	$(BIN)/modbench run $(PROFILE) --results results/$(PROFILE)
 
 clean:
 	rm -rf $(VENV) build dist *.egg-info .pytest_cache .mypy_cache .ruff_cache

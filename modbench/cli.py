@@ -300,8 +300,6 @@ def cmd_run(args: argparse.Namespace) -> int:
     from modbench.matrix import load_matrix
     from modbench.runner import run_matrix
 
-    if args.backend != "local":
-        raise ModbenchError(f"backend {args.backend!r} is not implemented yet; use --backend local")
     matrix = load_matrix(args.matrix)
     results = Path(args.results or f"results/{matrix.name}")
     total = len(matrix.runs())
@@ -309,7 +307,10 @@ def cmd_run(args: argparse.Namespace) -> int:
     scenarios = len(matrix.scenarios)
     print(f"matrix {matrix.name}: {total} runs ({scenarios} scenario(s), seeds {seeds}) -> {results}")
     with tqdm(total=total, desc=f"{matrix.name}", unit="run") as bar:
-        report = run_matrix(matrix, results, args.workers, on_finish=lambda spec, ok: bar.update())
+        report = run_matrix(
+            matrix, results, args.workers, on_finish=lambda spec, ok: bar.update(), backend=args.backend,
+            address=args.address,
+        )  # fmt: skip
         bar.update(len(report.skipped))
     print(
         f"{len(report.finished)} run(s) finished, {len(report.skipped)} already done (skipped), "
@@ -453,7 +454,11 @@ def build_parser() -> argparse.ArgumentParser:
         "--workers", type=_positive, default=os.cpu_count() or 1, help="worker processes (default: cores)"
     )
     p.add_argument("--results", help="results folder (default results/MATRIX-NAME)")
-    p.add_argument("--backend", default="local", help="local (default); ray is not implemented yet")
+    p.add_argument(
+        "--backend", choices=["local", "ray"], default="local",
+        help="local: a process pool on this machine (default); ray: Ray tasks (local instance or --address)",
+    )  # fmt: skip
+    p.add_argument("--address", help="address of an existing Ray cluster (with --backend ray)")
     p.set_defaults(func=cmd_run)
 
     repo = sub.add_parser("repo", help="the module repository: list, show, remove trained modules")

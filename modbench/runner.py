@@ -14,12 +14,13 @@ import logging
 import multiprocessing
 import shutil
 import traceback
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from modbench.errors import ModbenchError
 from modbench.matrix import Matrix, RunSpec
 from modbench.store import (
     CorruptRunError,
@@ -100,35 +101,80 @@ def pending_runs(matrix: Matrix, results: Path, report: MatrixReport) -> list[Ru
     return todo
 
 
+def _execute_on_ray(spec: RunSpec, checkpoint: Path) -> dict[str, Any]:
+    _init_worker()
+    return execute(spec, checkpoint)
+
+
+def _local_results(
+    todo: list[RunSpec], checkpoints: Path, workers: int
+) -> Iterator[tuple[RunSpec, dict[str, Any]]]:
+    """Process pool, one torch thread per worker (spawned: no state shared with the driver)."""
+    context = multiprocessing.get_context("spawn")
+    with ProcessPoolExecutor(max_workers=workers, mp_context=context, initializer=_init_worker) as pool:
+        futures = {pool.submit(execute, spec, checkpoints / spec.key): spec for spec in todo}
+        for future in as_completed(futures):
+            yield futures[future], future.result()
+
+
+def _ray_results(
+    todo: list[RunSpec], checkpoints: Path, workers: int, address: str | None
+) -> Iterator[tuple[RunSpec, dict[str, Any]]]:
+    """Ray tasks of one CPU each, on a local Ray instance (``workers`` CPUs) or the cluster at ``address``."""
+    try:
+        import ray
+    except ImportError:
+        raise ModbenchError("the ray backend needs Ray: pip install 'modbench[ray]'") from None
+    started = not ray.is_initialized()
+    if started:
+        kwargs: dict[str, Any] = {"address": address} if address else {"num_cpus": workers}
+        ray.init(include_dashboard=False, log_to_driver=False, **kwargs)
+    try:
+        remote = ray.remote(num_cpus=1)(_execute_on_ray)
+        pending = {remote.remote(spec, checkpoints / spec.key): spec for spec in todo}
+        while pending:
+            (ready,), _ = ray.wait(list(pending), num_returns=1)
+            yield pending.pop(ready), ray.get(ready)
+    finally:
+        if started:
+            ray.shutdown()
+
+
+BACKENDS = ("local", "ray")
+
+
 def run_matrix(
     matrix: Matrix,
     results: Path,
     workers: int,
     on_finish: Callable[[RunSpec, bool], None] | None = None,
+    backend: str = "local",
+    address: str | None = None,
 ) -> MatrixReport:
+    if backend not in BACKENDS:
+        raise ModbenchError(f"unknown backend {backend!r}; choose one of: {', '.join(BACKENDS)}")
     specs = matrix.runs()
     report = MatrixReport(total=len(specs))
     todo = pending_runs(matrix, results, report)
     if not todo:
         return report
     checkpoints = results / CHECKPOINTS
-    context = multiprocessing.get_context("spawn")
-    with ProcessPoolExecutor(max_workers=workers, mp_context=context, initializer=_init_worker) as pool:
-        futures = {pool.submit(execute, spec, checkpoints / spec.key): spec for spec in todo}
-        for future in as_completed(futures):
-            spec = futures[future]
-            result = future.result()
-            run_dir = results / spec.key
-            config = {**spec.config(), "matrix": matrix.name}
-            if "error" in result:
-                write_failed_run(run_dir, config, result["error"])
-                report.failed[spec.key] = result["error"].splitlines()[0]
-            else:
-                config["resolved_settings"] = result["resolved_settings"]
-                config["resumed_from_epoch"] = result["resumed_from_epoch"]
-                write_finished_run(run_dir, config, result["provenance"], result["rows"], result["run_info"])
-                shutil.rmtree(checkpoints / spec.key, ignore_errors=True)
-                report.finished.append(spec.key)
-            if on_finish is not None:
-                on_finish(spec, "error" not in result)
+    if backend == "local":
+        outcomes = _local_results(todo, checkpoints, workers)
+    else:
+        outcomes = _ray_results(todo, checkpoints, workers, address)
+    for spec, result in outcomes:  # the driver is the only writer of the store
+        run_dir = results / spec.key
+        config = {**spec.config(), "matrix": matrix.name}
+        if "error" in result:
+            write_failed_run(run_dir, config, result["error"])
+            report.failed[spec.key] = result["error"].splitlines()[0]
+        else:
+            config["resolved_settings"] = result["resolved_settings"]
+            config["resumed_from_epoch"] = result["resumed_from_epoch"]
+            write_finished_run(run_dir, config, result["provenance"], result["rows"], result["run_info"])
+            shutil.rmtree(checkpoints / spec.key, ignore_errors=True)
+            report.finished.append(spec.key)
+        if on_finish is not None:
+            on_finish(spec, "error" not in result)
     return report

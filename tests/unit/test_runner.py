@@ -135,3 +135,18 @@ def test_sigkill_part_way_then_rerun_loses_and_redoes_nothing(tmp_path):
     ]
     assert any(epoch is not None for epoch in resumed)  # the killed run went on from its checkpoint
     assert _curves(results) == _curves(reference)  # resumed runs end with the uninterrupted curves
+
+
+@pytest.mark.slow
+def test_one_run_gives_identical_curves_on_the_local_and_ray_backends(tmp_path):
+    pytest.importorskip("ray")
+    path = _write(
+        tmp_path,
+        'scenarios = ["toy-push"]\narms = ["ddpg_her-scratch"]\nseeds = [3]\n'
+        "[budget]\nepochs = 2\ncycles = 2\nupdates_per_cycle = 5\ntest_episodes = 3\n",
+    )
+    matrix = load_matrix(path)
+    local = run_matrix(matrix, tmp_path / "local", workers=1, backend="local")
+    ray = run_matrix(matrix, tmp_path / "ray", workers=1, backend="ray")
+    assert local.finished == ray.finished == [matrix.runs()[0].key]
+    assert _curves(tmp_path / "local") == _curves(tmp_path / "ray")
