@@ -227,6 +227,19 @@ def cmd_scenarios(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_perf_runner(args: argparse.Namespace) -> int:
+    from modbench.perf import runner_speedup
+
+    seconds = runner_speedup(args.profile, (1, args.workers))
+    one, many = seconds[1], seconds[args.workers]
+    print(f"profile {args.profile}, local backend, wall seconds of the whole matrix:")
+    print(f"  1 worker   {one:8.1f} s")
+    print(f"  {args.workers} workers  {many:8.1f} s")
+    ok = one / many >= args.min_speedup
+    print(f"  speed-up = {one / many:.2f}  ({'ok' if ok else 'FAIL'}: >= {args.min_speedup})")
+    return 0 if ok else 1
+
+
 def _parse_settings(pairs: list[str]) -> dict[str, object]:
     """``KEY=VALUE`` pairs; values are JSON (numbers, true/false, lists), else plain strings."""
     settings: dict[str, object] = {}
@@ -515,6 +528,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--rounds", type=_positive, default=2, help="alternating rounds per agent (default 2)")
     p.add_argument("--threads", type=_positive, default=1, help="torch threads (default 1)")
     p.set_defaults(func=cmd_perf_learner)
+    p = perf_sub.add_parser("runner", help="wall time of a profile with 1 and with N local workers")
+    p.add_argument("--profile", default="ci", help="matrix profile to time (default ci)")
+    p.add_argument("--workers", type=_positive, default=2, help="the N of the comparison (default 2)")
+    p.add_argument("--min-speedup", type=float, default=1.8, help="fail below this speed-up (default 1.8)")
+    p.set_defaults(func=cmd_perf_runner)
     return parser
 
 

@@ -198,3 +198,27 @@ def peak_memory_mb(task_id: str, buffer_size: int = 1_000_000, cycles: int = 2) 
         4 * episodes * ((horizon + 1) * (obs + goal) + horizon * (goal + act)) / 2**20
     )
     return result
+
+
+# --- runner ----------------------------------------------------------------------------------
+
+
+def runner_speedup(profile: str = "ci", workers: tuple[int, ...] = (1, 2)) -> dict[int, float]:
+    """Wall seconds of the whole ``profile`` matrix with each number of local workers, each into
+    a fresh temporary results folder (so nothing is skipped)."""
+    import tempfile
+    from pathlib import Path
+
+    from modbench.matrix import load_matrix
+    from modbench.runner import run_matrix
+
+    matrix = load_matrix(profile)
+    seconds = {}
+    for n in workers:
+        with tempfile.TemporaryDirectory() as results:
+            start = time.perf_counter()
+            report = run_matrix(matrix, Path(results), workers=n)
+            seconds[n] = time.perf_counter() - start
+            if report.failed:
+                raise RuntimeError(f"runs failed while timing the runner: {report.failed}")
+    return seconds
