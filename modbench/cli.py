@@ -269,6 +269,7 @@ def _budget(args: argparse.Namespace) -> Budget:
 def _train_with_bar(
     agent: str, settings: dict[str, object], task: str, budget: Budget, seed: int, out: Path
 ) -> list[EvalPoint]:
+    import torch
     from tqdm import tqdm
 
     from modbench.run import train_run
@@ -282,16 +283,10 @@ def _train_with_bar(
         bars[0].update()
 
     try:
-        return train_run(agent, settings, task, budget, seed, out, on_epoch, threads=torch_threads())
+        return train_run(agent, settings, task, budget, seed, out, on_epoch, threads=torch.get_num_threads())
     finally:
         for bar in bars:
             bar.close()
-
-
-def torch_threads() -> int:
-    import torch
-
-    return int(torch.get_num_threads())
 
 
 def cmd_train(args: argparse.Namespace) -> int:

@@ -175,6 +175,9 @@ class FetchTask(GoalTask):
     ) -> np.ndarray:
         return self._env.compute_reward(achieved_goal, desired_goal, info)
 
+    def random_generators(self) -> list[np.random.Generator]:
+        return [self._env.np_random]
+
     def render(self) -> Any:
         return self._env.render()
 
