@@ -26,12 +26,6 @@ EXIT_USAGE = 2
 
 def _quiet_simulators() -> None:
     """Silence import-time chatter of simulator packages (notes about other environments)."""
-    try:  # gymnasium-robotics prints a note about Adroit v1 rewards at every import
-        from farama_notifications import notifications
-
-        notifications.pop("gymnasium_robotics", None)
-    except ImportError:
-        pass
     warnings.filterwarnings("ignore", category=DeprecationWarning)
     os.environ.setdefault("MUJOCO_GL", "egl")
     logging.getLogger("gymnasium_robotics").setLevel(logging.ERROR)
@@ -315,9 +309,16 @@ def cmd_run(args: argparse.Namespace) -> int:
     scenarios = len(matrix.scenarios)
     print(f"matrix {matrix.name}: {total} runs ({scenarios} scenario(s), seeds {seeds}) -> {results}")
     with tqdm(total=total, desc=f"{matrix.name}", unit="run") as bar:
+
+        def progress(epochs: dict[str, int]) -> None:
+            shown = ", ".join(
+                f"{key.rsplit('.', 1)[0]} epoch {e}/{matrix.budget.epochs}" for key, e in epochs.items()
+            )
+            bar.set_postfix_str(shown or "starting", refresh=True)
+
         report = run_matrix(
             matrix, results, args.workers, on_finish=lambda spec, ok: bar.update(), backend=args.backend,
-            address=args.address,
+            address=args.address, on_progress=progress,
         )  # fmt: skip
         bar.update(len(report.skipped))
     print(

@@ -33,6 +33,12 @@ def register_task(spec: TaskSpec, entry_point: str, kwargs: dict[str, Any] | Non
 
 def load_builtin_tasks() -> None:
     """Import the bundled adapters (``modbench.tasks``) so that they register themselves."""
+    try:  # gymnasium-robotics prints a note about Adroit v1 rewards (not used here) at every import
+        from farama_notifications import notifications
+
+        notifications.pop("gymnasium_robotics", None)
+    except ImportError:
+        pass
     importlib.import_module("modbench.tasks")
 
 

@@ -15,7 +15,7 @@ import multiprocessing
 import shutil
 import traceback
 from collections.abc import Callable, Iterator
-from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -33,6 +33,7 @@ from modbench.store import (
 log = logging.getLogger(__name__)
 #: Scratch folder of in-progress runs' checkpoints, inside the results folder.
 CHECKPOINTS = ".checkpoints"
+PROGRESS_SECONDS = 2.0
 
 
 @dataclass
@@ -106,20 +107,26 @@ def _execute_on_ray(spec: RunSpec, checkpoint: Path) -> dict[str, Any]:
     return execute(spec, checkpoint)
 
 
-def _local_results(
-    todo: list[RunSpec], checkpoints: Path, workers: int
-) -> Iterator[tuple[RunSpec, dict[str, Any]]]:
+Outcome = tuple[RunSpec, dict[str, Any]] | None  # None: nothing finished within PROGRESS_SECONDS
+
+
+def _local_results(todo: list[RunSpec], checkpoints: Path, workers: int) -> Iterator[Outcome]:
     """Process pool, one torch thread per worker (spawned: no state shared with the driver)."""
     context = multiprocessing.get_context("spawn")
     with ProcessPoolExecutor(max_workers=workers, mp_context=context, initializer=_init_worker) as pool:
         futures = {pool.submit(execute, spec, checkpoints / spec.key): spec for spec in todo}
-        for future in as_completed(futures):
-            yield futures[future], future.result()
+        pending = set(futures)
+        while pending:
+            done, pending = wait(pending, timeout=PROGRESS_SECONDS, return_when=FIRST_COMPLETED)
+            if not done:
+                yield None
+            for future in done:
+                yield futures[future], future.result()
 
 
 def _ray_results(
     todo: list[RunSpec], checkpoints: Path, workers: int, address: str | None
-) -> Iterator[tuple[RunSpec, dict[str, Any]]]:
+) -> Iterator[Outcome]:
     """Ray tasks of one CPU each, on a local Ray instance (``workers`` CPUs) or the cluster at ``address``."""
     try:
         import ray
@@ -133,8 +140,11 @@ def _ray_results(
         remote = ray.remote(num_cpus=1)(_execute_on_ray)
         pending = {remote.remote(spec, checkpoints / spec.key): spec for spec in todo}
         while pending:
-            (ready,), _ = ray.wait(list(pending), num_returns=1)
-            yield pending.pop(ready), ray.get(ready)
+            ready, _ = ray.wait(list(pending), num_returns=1, timeout=PROGRESS_SECONDS)
+            if not ready:
+                yield None
+            for ref in ready:
+                yield pending.pop(ref), ray.get(ref)
     finally:
         if started:
             ray.shutdown()
@@ -150,7 +160,10 @@ def run_matrix(
     on_finish: Callable[[RunSpec, bool], None] | None = None,
     backend: str = "local",
     address: str | None = None,
+    on_progress: Callable[[dict[str, int]], None] | None = None,
 ) -> MatrixReport:
+    """Run the unfinished runs of ``matrix``; ``on_progress`` gets, every few seconds, the last
+    checkpointed epoch of each run in progress (read from its checkpoint: no messages needed)."""
     if backend not in BACKENDS:
         raise ModbenchError(f"unknown backend {backend!r}; choose one of: {', '.join(BACKENDS)}")
     specs = matrix.runs()
@@ -163,7 +176,15 @@ def run_matrix(
         outcomes = _local_results(todo, checkpoints, workers)
     else:
         outcomes = _ray_results(todo, checkpoints, workers, address)
-    for spec, result in outcomes:  # the driver is the only writer of the store
+    unfinished = {spec.key for spec in todo}
+    for outcome in outcomes:  # the driver is the only writer of the store
+        if outcome is None:
+            if on_progress is not None:
+                epochs = {k: _checkpoint_epoch(checkpoints / k) for k in sorted(unfinished)}
+                on_progress({k: e for k, e in epochs.items() if e is not None})
+            continue
+        spec, result = outcome
+        unfinished.discard(spec.key)
         run_dir = results / spec.key
         config = {**spec.config(), "matrix": matrix.name}
         if "error" in result:
