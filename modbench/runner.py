@@ -10,6 +10,7 @@ reported by name and redone; nothing else is touched.
 
 from __future__ import annotations
 
+import io
 import logging
 import multiprocessing
 import shutil
@@ -61,11 +62,21 @@ def execute(spec: RunSpec, checkpoint: Path | None = None) -> dict[str, Any]:
     from modbench.agents import make_agent
     from modbench.provenance import provenance
 
+    log_text = io.StringIO()
+    handler = logging.StreamHandler(log_text)
+    handler.setFormatter(logging.Formatter("%(asctime)s %(levelname)s %(name)s: %(message)s"))
+    root = logging.getLogger()
+    root.addHandler(handler)
+    root.setLevel(logging.INFO)
+    logging.captureWarnings(True)
     try:
+        log.info("run %s: agent %s on %s, seed %d", spec.key, spec.agent, spec.task, spec.seed)
         agent = make_agent(spec.agent, **spec.settings)
         resumed = _checkpoint_epoch(checkpoint)
         curve = agent.train(spec.task, spec.budget, spec.seed, checkpoint=checkpoint)
+        log.info("finished: %d evaluations, last test success %.2f", len(curve), curve[-1].success_rate)
         return {
+            "log": log_text.getvalue(),
             "resumed_from_epoch": resumed,
             "rows": [p.row() for p in curve],
             "run_info": agent.run_info(),
@@ -73,7 +84,12 @@ def execute(spec: RunSpec, checkpoint: Path | None = None) -> dict[str, Any]:
             "provenance": provenance(),
         }
     except Exception as error:  # noqa: BLE001 - a failed run is recorded, the matrix goes on
-        return {"error": f"{type(error).__name__}: {error}\n\n{traceback.format_exc()}"}
+        return {
+            "error": f"{type(error).__name__}: {error}\n\n{traceback.format_exc()}",
+            "log": log_text.getvalue(),
+        }
+    finally:
+        root.removeHandler(handler)
 
 
 def _checkpoint_epoch(checkpoint: Path | None) -> int | None:
@@ -188,12 +204,14 @@ def run_matrix(
         run_dir = results / spec.key
         config = {**spec.config(), "matrix": matrix.name}
         if "error" in result:
-            write_failed_run(run_dir, config, result["error"])
+            write_failed_run(run_dir, config, result["error"], result.get("log", ""))
             report.failed[spec.key] = result["error"].splitlines()[0]
         else:
             config["resolved_settings"] = result["resolved_settings"]
             config["resumed_from_epoch"] = result["resumed_from_epoch"]
-            write_finished_run(run_dir, config, result["provenance"], result["rows"], result["run_info"])
+            write_finished_run(
+                run_dir, config, result["provenance"], result["rows"], result["run_info"], result["log"]
+            )
             shutil.rmtree(checkpoints / spec.key, ignore_errors=True)
             report.finished.append(spec.key)
         if on_finish is not None:

@@ -68,6 +68,7 @@ def read_curve(run_dir: Path) -> list[dict[str, float]]:
 
 DONE_FILE = "DONE"
 ERROR_FILE = "error.txt"
+LOG_FILE = "log.txt"
 RUN_INFO_FILE = "run_info.json"
 
 
@@ -81,8 +82,9 @@ def write_finished_run(
     provenance: dict[str, Any],
     rows: list[dict[str, Any]],
     run_info: dict[str, Any],
+    log: str = "",
 ) -> None:
-    """Write a finished run: config, provenance, curve and run info, then DONE last."""
+    """Write a finished run: config, provenance, curve, run info and log, then DONE last."""
     (run_dir / DONE_FILE).unlink(missing_ok=True)
     (run_dir / ERROR_FILE).unlink(missing_ok=True)
     write_json(run_dir / CONFIG_FILE, config)
@@ -90,12 +92,14 @@ def write_finished_run(
     atomic_write_text(run_dir / CURVE_FILE, rows_csv(rows))
     if run_info:
         write_json(run_dir / RUN_INFO_FILE, run_info)
+    atomic_write_text(run_dir / LOG_FILE, log)
     atomic_write_text(run_dir / DONE_FILE, "done\n")
 
 
-def write_failed_run(run_dir: Path, config: dict[str, Any], error: str) -> None:
+def write_failed_run(run_dir: Path, config: dict[str, Any], error: str, log: str = "") -> None:
     (run_dir / DONE_FILE).unlink(missing_ok=True)
     write_json(run_dir / CONFIG_FILE, config)
+    atomic_write_text(run_dir / LOG_FILE, log)
     atomic_write_text(run_dir / ERROR_FILE, error)
 
 

@@ -55,6 +55,15 @@ def test_smoke_matrix_runs_skips_finished_runs_and_redoes_corrupted_ones(tmp_pat
     frame = load_results(tmp_path)
     assert set(frame["run"]) == {r.key for r in matrix.runs()}
     assert set(frame["arm"]) == {"mddpg-from-reach", "ddpg_her-scratch"}
+    run_dir = tmp_path / matrix.runs()[0].key
+    assert {p.name for p in run_dir.iterdir()} >= {
+        "config.json",
+        "provenance.json",
+        "curve.csv",
+        "log.txt",
+        "DONE",
+    }
+    assert "finished: 3 evaluations" in (run_dir / "log.txt").read_text()
     stamps = {p: p.stat().st_mtime_ns for p in tmp_path.rglob("*") if p.is_file()}
 
     again = run_matrix(matrix, tmp_path, workers=2)
