@@ -112,4 +112,7 @@ def make_agent(name: str, **settings: Any) -> Agent:
         factory = _AGENTS[name]
     except KeyError:
         raise UnknownNameError("agent", name, agent_names()) from None
-    return factory(**settings)
+    try:
+        return factory(**settings)
+    except TypeError as error:  # an unknown or misspelt setting
+        raise ModbenchError(f"agent {name!r}: bad setting ({error})") from None

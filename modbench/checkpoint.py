@@ -119,6 +119,23 @@ def save_checkpoint(
     shutil.rmtree(old, ignore_errors=True)
 
 
+def _complete_checkpoint(directory: Path) -> Path | None:
+    """The folder of the last complete checkpoint: ``directory``, or its ``.old`` copy if the run
+    was killed between the two renames of ``save_checkpoint``; None if there is none."""
+    for candidate in (directory, directory.with_name(directory.name + ".old")):
+        if (candidate / META).exists():
+            return candidate
+    return None
+
+
+def checkpoint_epoch(directory: Path) -> int | None:
+    """The epoch a run would resume after, from its checkpoint folder; None without a checkpoint."""
+    found = _complete_checkpoint(directory)
+    if found is None:
+        return None
+    return int(json.loads((found / META).read_text(encoding="utf-8"))["counters"]["epoch"])
+
+
 def load_checkpoint(
     directory: Path,
     learners: list[DDPGLearner],
@@ -126,11 +143,10 @@ def load_checkpoint(
     envs: dict[str, gymnasium.Env],
 ) -> tuple[dict[str, Any], list[EvalPoint]] | None:
     """Restore a checkpoint into the given objects; None if there is none."""
-    if not (directory / META).exists():
-        old = directory.with_name(directory.name + ".old")  # killed between the two renames
-        if not (old / META).exists():
-            return None
-        directory = old
+    found = _complete_checkpoint(directory)
+    if found is None:
+        return None
+    directory = found
     try:
         meta = json.loads((directory / META).read_text(encoding="utf-8"))
         arrays = load_file(directory / ARRAYS)

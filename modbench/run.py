@@ -7,12 +7,9 @@ from pathlib import Path
 from typing import Any
 
 from modbench.agents import Budget, EvalPoint, OnEpoch, make_agent
-from modbench.errors import ModbenchError
 from modbench.provenance import provenance
 from modbench.registry import task_spec
-from modbench.store import CONFIG_FILE, PROVENANCE_FILE, write_curve, write_json
-
-RUN_INFO_FILE = "run_info.json"
+from modbench.store import CONFIG_FILE, PROVENANCE_FILE, RUN_INFO_FILE, write_curve, write_json
 
 
 def train_run(
@@ -26,10 +23,7 @@ def train_run(
     threads: int = 1,
 ) -> list[EvalPoint]:
     spec = task_spec(task_id)
-    try:
-        agent = make_agent(agent_name, **settings)
-    except TypeError as error:
-        raise ModbenchError(f"agent {agent_name!r}: bad setting ({error})") from None
+    agent = make_agent(agent_name, **settings)
     config = {
         "agent": agent_name, "settings": agent.settings(), "task": spec.id, "seed": seed,
         "budget": dataclasses.asdict(budget), "threads": threads,

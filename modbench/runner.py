@@ -60,6 +60,7 @@ def execute(spec: RunSpec, checkpoint: Path | None = None) -> dict[str, Any]:
     """Train one run (in a worker), resuming from ``checkpoint`` if one is there; returns what
     the driver writes, or the error."""
     from modbench.agents import make_agent
+    from modbench.checkpoint import checkpoint_epoch
     from modbench.provenance import provenance
 
     log_text = io.StringIO()
@@ -72,7 +73,7 @@ def execute(spec: RunSpec, checkpoint: Path | None = None) -> dict[str, Any]:
     try:
         log.info("run %s: agent %s on %s, seed %d", spec.key, spec.agent, spec.task, spec.seed)
         agent = make_agent(spec.agent, **spec.settings)
-        resumed = _checkpoint_epoch(checkpoint)
+        resumed = checkpoint_epoch(checkpoint) if checkpoint is not None else None
         curve = agent.train(spec.task, spec.budget, spec.seed, checkpoint=checkpoint)
         log.info("finished: %d evaluations, last test success %.2f", len(curve), curve[-1].success_rate)
         return {
@@ -90,16 +91,6 @@ def execute(spec: RunSpec, checkpoint: Path | None = None) -> dict[str, Any]:
         }
     finally:
         root.removeHandler(handler)
-
-
-def _checkpoint_epoch(checkpoint: Path | None) -> int | None:
-    """The epoch of the checkpoint a run will resume from, or None."""
-    import json
-
-    meta = checkpoint / "state.json" if checkpoint is not None else None
-    if meta is None or not meta.exists():
-        return None
-    return int(json.loads(meta.read_text(encoding="utf-8"))["counters"]["epoch"])
 
 
 def pending_runs(matrix: Matrix, results: Path, report: MatrixReport) -> list[RunSpec]:
@@ -180,6 +171,8 @@ def run_matrix(
 ) -> MatrixReport:
     """Run the unfinished runs of ``matrix``; ``on_progress`` gets, every few seconds, the last
     checkpointed epoch of each run in progress (read from its checkpoint: no messages needed)."""
+    from modbench.checkpoint import checkpoint_epoch  # torch-heavy: imported when a matrix runs
+
     if backend not in BACKENDS:
         raise ModbenchError(f"unknown backend {backend!r}; choose one of: {', '.join(BACKENDS)}")
     specs = matrix.runs()
@@ -196,7 +189,7 @@ def run_matrix(
     for outcome in outcomes:  # the driver is the only writer of the store
         if outcome is None:
             if on_progress is not None:
-                epochs = {k: _checkpoint_epoch(checkpoints / k) for k in sorted(unfinished)}
+                epochs = {k: checkpoint_epoch(checkpoints / k) for k in sorted(unfinished)}
                 on_progress({k: e for k, e in epochs.items() if e is not None})
             continue
         spec, result = outcome
