@@ -1,8 +1,8 @@
 """Checkpoints of a training run, so that an interrupted run resumes with the same curve.
 
-A checkpoint holds everything the rest of the run depends on: every learner's networks, target
-networks, optimizer moments, normalizer sums, replay buffer and sampling generator; the
-exploration generator; the generators of the training and evaluation environments; the
+A checkpoint holds everything the rest of the run depends on: every learner's actor, critic and
+normalizer sums (as ``learner_tensors`` saves a module), target networks, optimizer moments,
+replay buffer and sampling generator; the exploration generator; the generators of the training and evaluation environments; the
 counters and the curve so far. Arrays go to ``state.safetensors`` (no code can run on load),
 everything else to ``state.json``; both are written to a temporary folder that then replaces
 the previous checkpoint, so a kill mid-write leaves the last complete checkpoint.
@@ -22,11 +22,11 @@ import torch
 from safetensors.numpy import load_file, save_file
 
 from modbench.agents import EvalPoint
-from modbench.ddpg import DDPGLearner
+from modbench.ddpg import DDPGLearner, learner_tensors, load_learner_tensors
 from modbench.errors import ModbenchError
 
 ARRAYS, META = "state.safetensors", "state.json"
-_NETS = ("policy.actor", "critic", "target_actor", "target_critic")
+_TARGETS = ("target_actor", "target_critic")  # the rest of the networks: learner_tensors
 
 
 def _generators(env: gymnasium.Env) -> list[np.random.Generator]:
@@ -34,13 +34,10 @@ def _generators(env: gymnasium.Env) -> list[np.random.Generator]:
     return list(task.random_generators()) if hasattr(task, "random_generators") else [task.np_random]
 
 
-def _net(learner: DDPGLearner, name: str) -> torch.nn.Module:
-    return learner.policy.actor if name == "policy.actor" else getattr(learner, name)
-
-
 def _learner_state(learner: DDPGLearner, prefix: str, arrays: dict[str, np.ndarray]) -> dict[str, Any]:
-    for name in _NETS:
-        for key, value in _net(learner, name).state_dict().items():
+    arrays.update({prefix + k: v for k, v in learner_tensors(learner).items()})  # actor, critic, normalizers
+    for name in _TARGETS:
+        for key, value in getattr(learner, name).state_dict().items():
             arrays[f"{prefix}{name}.{key}"] = value.detach().cpu().numpy()
     optimizers = {}
     for name in ("actor_optimizer", "critic_optimizer"):
@@ -53,24 +50,19 @@ def _learner_state(learner: DDPGLearner, prefix: str, arrays: dict[str, np.ndarr
     n = buffer.n_episodes
     for name in ("obs", "ag", "g", "actions", "lengths"):
         arrays[f"{prefix}buffer.{name}"] = np.ascontiguousarray(getattr(buffer, name)[:n])
-    norms = {}
-    for name in ("obs_norm", "goal_norm"):
-        norm_state = getattr(learner.policy, name).state()
-        for key, value in norm_state.items():
-            arrays[f"{prefix}{name}.{key}"] = value
-        norms[name] = list(norm_state)
     return {"optimizers": optimizers, "buffer_stored": buffer.stored, "rng": learner.rng.bit_generator.state}
 
 
 def _restore_learner(
     learner: DDPGLearner, prefix: str, arrays: dict[str, np.ndarray], meta: dict[str, Any]
 ) -> None:
-    for name in _NETS:
-        net = _net(learner, name)
-        state = {
-            k: torch.from_numpy(arrays[f"{prefix}{name}.{k}"]).to(learner.device) for k in net.state_dict()
-        }
-        net.load_state_dict(state)
+    own = {k[len(prefix) :]: v for k, v in arrays.items() if k.startswith(prefix)}
+    load_learner_tensors(learner, own)  # actor, critic, normalizers (targets as copies, replaced next)
+    for name in _TARGETS:
+        net = getattr(learner, name)
+        net.load_state_dict(
+            {k: torch.from_numpy(own[f"{name}.{k}"]).to(learner.device) for k in net.state_dict()}
+        )
     for name in ("actor_optimizer", "critic_optimizer"):
         optimizer = getattr(learner, name)
         saved = meta["optimizers"][name]
@@ -84,9 +76,6 @@ def _restore_learner(
     for name in ("obs", "ag", "g", "actions", "lengths"):
         getattr(buffer, name)[:n] = arrays[f"{prefix}buffer.{name}"]
     buffer.stored = int(meta["buffer_stored"])
-    for name in ("obs_norm", "goal_norm"):
-        norm = getattr(learner.policy, name)
-        norm.load_state({k: arrays[f"{prefix}{name}.{k}"] for k in ("sum", "sumsq", "count")})
     learner.rng.bit_generator.state = meta["rng"]
 
 

@@ -124,14 +124,13 @@ class DDPGLearner:
         config: DDPGConfig,
         seed: int,
         device: str = "cpu",
-        gamma: float | None = None,
     ) -> None:
         if device.startswith("cuda") and not torch.cuda.is_available():
             raise ModbenchError(
                 f"device {device!r} was asked for but CUDA is not available; use --device cpu"
             )
         self.config = config
-        self.gamma = config.gamma if config.gamma is not None else (gamma or 1.0 - 1.0 / max_length)
+        self.gamma = config.gamma if config.gamma is not None else 1.0 - 1.0 / max_length
         self.clip_return = 1.0 / (1.0 - self.gamma)
         self.rng = np.random.default_rng(seed)
         torch.manual_seed(seed)
@@ -158,14 +157,7 @@ class DDPGLearner:
         for segment in segments:
             self.buffer.store(segment)
         # baselines: normalizer statistics from as many HER-relabelled samples as the batch has steps
-        fresh = HERBuffer(
-            self.policy.obs_dim, self.policy.goal_dim, self.policy.action_dim,
-            self.buffer.max_length, self.buffer.max_length * len(segments),
-            self.buffer.reward_fn, self.config.replay_k,
-        )  # fmt: skip
-        for segment in segments:
-            fresh.store(segment)
-        sample = fresh.sample(sum(len(s) for s in segments), self.rng)
+        sample = self.buffer.sample(sum(len(s) for s in segments), self.rng, recent=len(segments))
         clip = self.config.clip_obs
         self.policy.obs_norm.update(np.clip(sample.obs, -clip, clip))
         self.policy.goal_norm.update(np.clip(sample.goals, -clip, clip))

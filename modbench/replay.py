@@ -90,26 +90,35 @@ class HERBuffer:
         self.lengths[i] = length
         self.stored += 1
 
-    def _sample_indices(self, n: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
-        """Uniform over stored transitions: uniform (episode, t) pairs, rejecting t >= length."""
-        lengths = self.lengths[: self.n_episodes]
+    def _sample_indices(
+        self, n: int, rng: np.random.Generator, rows: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Uniform over the transitions of episodes ``rows``: uniform (episode, t) pairs,
+        rejecting t >= length."""
+        lengths = self.lengths[rows]
         if lengths.min() == self.max_length:  # every episode full: no rejection needed
-            return rng.integers(0, self.n_episodes, n), rng.integers(0, self.max_length, n)
+            return rows[rng.integers(0, rows.size, n)], rng.integers(0, self.max_length, n)
         episodes, steps = [], []
         need = n
         while need > 0:
-            e = rng.integers(0, self.n_episodes, 2 * need)
+            e = rng.integers(0, rows.size, 2 * need)
             t = rng.integers(0, self.max_length, 2 * need)
             keep = t < lengths[e]
-            episodes.append(e[keep][:need])
+            episodes.append(rows[e[keep][:need]])
             steps.append(t[keep][:need])
             need -= len(episodes[-1])
         return np.concatenate(episodes), np.concatenate(steps)
 
-    def sample(self, n: int, rng: np.random.Generator) -> Batch:
+    def sample(self, n: int, rng: np.random.Generator, recent: int | None = None) -> Batch:
+        """``n`` HER-relabelled transitions from every stored episode, or from the ``recent`` last
+        stored ones only (as baselines draws its normalizer samples from each new batch)."""
         if self.stored == 0:
             raise ValueError("cannot sample from an empty replay buffer")
-        e, t = self._sample_indices(n, rng)
+        if recent is None:
+            rows = np.arange(self.n_episodes)
+        else:
+            rows = np.arange(self.stored - min(recent, self.n_episodes), self.stored) % self.capacity
+        e, t = self._sample_indices(n, rng, rows)
         goals = self.g[e, t].copy()
         her = rng.random(n) < self.future_p
         # a future achieved goal of the same episode: index in [t + 1, length]

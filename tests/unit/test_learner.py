@@ -193,3 +193,11 @@ def test_a_run_resumed_from_its_checkpoint_ends_with_the_same_curve(tmp_path, ag
     )
     assert rows(resumed) == uninterrupted
     assert [p.epoch for p in seen] == [0, 1, 2, 3]  # restored points are reported again
+
+
+def test_recent_samples_come_only_from_the_last_stored_episodes():
+    buffer = HERBuffer(2, 3, 4, max_length=5, capacity_transitions=15, reward_fn=_reward)
+    for start in (0.0, 100.0, 200.0, 300.0):  # the fourth overwrites the first row
+        buffer.store(_segment(5, start=start))
+    starts = set(np.floor(buffer.sample(1000, np.random.default_rng(0), recent=2).obs[:, 0] / 100))
+    assert starts == {2.0, 3.0}
