@@ -24,7 +24,7 @@ import numpy as np
 from modbench.agents import Budget, EvalPoint, OnEpoch
 from modbench.modules import Composer
 from modbench.registry import make_task, task_spec
-from modbench.training import evaluate
+from modbench.training import eval_seed, evaluate
 
 
 class _PredictController:
@@ -91,7 +91,7 @@ class SB3DDPGHerAgent:
         )  # fmt: skip
         composer = Composer(spec)
         controller = _PredictController(model)
-        eval_env.reset(seed=seed + 1_000_003)
+        eval_env.reset(seed=eval_seed(seed))
         start = time.perf_counter()
         curve: list[EvalPoint] = []
 
@@ -109,7 +109,7 @@ class SB3DDPGHerAgent:
         for epoch in range(1, budget.epochs + 1):
             model.learn(total_timesteps=steps_per_epoch, reset_num_timesteps=epoch == 1, progress_bar=False)
             record(epoch)
-            if budget.stop_at_success is not None and curve[-1].success_rate >= budget.stop_at_success:
+            if budget.stops_after(curve[-1]):
                 break
         env.close()
         eval_env.close()

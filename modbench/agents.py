@@ -43,6 +43,14 @@ class Budget:
             if not isinstance(value, int) or value < minimum:
                 raise ModbenchError(f"budget: {name} must be an integer >= {minimum}, got {value!r}")
 
+    def stops_after(self, point: EvalPoint) -> bool:
+        """Whether training ends after the epoch evaluated in ``point`` (``stop_at_success`` reached)."""
+        return (
+            self.stop_at_success is not None
+            and point.epoch > 0
+            and point.success_rate >= self.stop_at_success
+        )
+
     @property
     def episodes_per_cycle(self) -> int:
         return self.rollouts_per_cycle * self.workers_equivalent

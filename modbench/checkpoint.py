@@ -2,10 +2,11 @@
 
 A checkpoint holds everything the rest of the run depends on: every learner's actor, critic and
 normalizer sums (as ``learner_tensors`` saves a module), target networks, optimizer moments,
-replay buffer and sampling generator; the exploration generator; the generators of the training and evaluation environments; the
-counters and the curve so far. Arrays go to ``state.safetensors`` (no code can run on load),
-everything else to ``state.json``; both are written to a temporary folder that then replaces
-the previous checkpoint, so a kill mid-write leaves the last complete checkpoint.
+replay buffer and sampling generator; the exploration generator; the generators of the training
+and evaluation environments; the counters and the curve so far. Arrays go to
+``state.safetensors`` (no code can run on load), everything else to ``state.json``; both are
+written to a temporary folder that then replaces the previous checkpoint, so a kill mid-write
+leaves the last complete checkpoint.
 """
 
 from __future__ import annotations

@@ -19,7 +19,7 @@ import gymnasium
 import numpy as np
 from gymnasium.utils.env_checker import check_env
 
-from modbench.features import ACTION_DIM, FEATURES_BY_NAME, FeatureLayout
+from modbench.features import ACTION_DIM, FeatureLayout
 from modbench.modules import Composer
 from modbench.registry import make_task, task_spec
 from modbench.spec import TaskSpec
@@ -53,8 +53,7 @@ class Rollout:
 def seeking_action(composer: Composer, obs: dict[str, np.ndarray], noise: np.ndarray) -> np.ndarray:
     """Move the end-effector toward the active module's sub-goal (plus ``noise``)."""
     view = composer.views[composer.active]
-    layout = FeatureLayout(composer.task.features)
-    ee = layout.get(obs["observation"], "ee_pos")
+    ee = composer.layout.get(obs["observation"], "ee_pos")
     target = view.subgoal(obs["observation"], obs["desired_goal"])
     action = np.zeros(ACTION_DIM)
     action[:3] = SEEKING_GAIN * (target - ee)
@@ -211,7 +210,7 @@ def check_module_views(env: gymnasium.Env, spec: TaskSpec, seed: int) -> str:
     desired = np.stack([o["desired_goal"] for o in r.observations])
     parts = []
     for view in Composer(spec).views:
-        declared = sum(FEATURES_BY_NAME[f].size for f in view.spec.features)
+        declared = FeatureLayout(view.spec.features).size
         step = view.observe(observation, desired)
         n = len(observation)
         expected = {"observation": (n, declared), "achieved_goal": (n, 3), "desired_goal": (n, 3)}

@@ -39,10 +39,7 @@ def cmd_tasks(args: argparse.Namespace) -> int:
         spec = task_spec(task_id)
         graph = " -> ".join(f"{m.name}[{m.skill}]" for m in spec.modules)
         rows.append((task_id, spec.simulator, spec.robot, str(spec.max_episode_steps), graph))
-    header = ("task", "simulator", "robot", "T", "modules (graph)")
-    widths = [max(len(r[i]) for r in [header, *rows]) for i in range(len(header))]
-    for row in [header, *rows]:
-        print("  ".join(cell.ljust(w) for cell, w in zip(row, widths, strict=True)).rstrip())
+    _table(("task", "simulator", "robot", "T", "modules (graph)"), rows)
     return 0
 
 
@@ -180,7 +177,7 @@ def cmd_repo_rm(args: argparse.Namespace) -> int:
 
 
 def cmd_similarity(args: argparse.Namespace) -> int:
-    from modbench.features import FEATURES_BY_NAME
+    from modbench.features import FeatureLayout
     from modbench.similarity import probe_success, rank
 
     spec = task_spec(args.task)
@@ -188,7 +185,7 @@ def cmd_similarity(args: argparse.Namespace) -> int:
     stored = repository.descriptors()
     hidden = tuple(args.hidden)
     for module in spec.modules:
-        obs_dim = sum(FEATURES_BY_NAME[f].size for f in module.features)
+        obs_dim = FeatureLayout(module.features).size
         matches = rank(spec, module, obs_dim, hidden, stored)
         print(
             f"{spec.id} module {module.name!r} (skill {module.skill}, observes {'+'.join(module.features)}):"
@@ -200,8 +197,8 @@ def cmd_similarity(args: argparse.Namespace) -> int:
         for m in matches:
             probe = ""
             if args.probe and m.compatible:
-                tensors = repository.load(m.descriptor.id).tensors
-                probe = f"{probe_success(spec.id, module.name, tensors, args.probe):.2f}"
+                stored_module = repository.load(m.descriptor.id)
+                probe = f"{probe_success(spec.id, module.name, stored_module, args.probe):.2f}"
             verdict = "compatible" if m.compatible else "incompatible: " + "; ".join(m.problems)
             rows.append((f"{m.score:.3f}", probe, m.descriptor.id, m.descriptor.skill, verdict))
         _table(

@@ -96,6 +96,7 @@ class Composer:
 
     def __init__(self, task: TaskSpec) -> None:
         self.task = task
+        self.layout = FeatureLayout(task.features)
         self.views = [ModuleView(task, m) for m in task.modules]
         self._index = {m.name: i for i, m in enumerate(task.modules)}
         self._next = [

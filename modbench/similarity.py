@@ -11,7 +11,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any
 
-from modbench.repository import ModuleDescriptor
+from modbench.repository import ModuleDescriptor, StoredModule
 from modbench.spec import ModuleSpec, TaskSpec
 
 WEIGHTS = {"skill": 0.4, "features": 0.2, "subgoal": 0.15, "achieved": 0.1, "simulator": 0.1, "robot": 0.05}
@@ -73,9 +73,9 @@ def rank(
 
 
 def probe_success(
-    task_id: str, module_name: str, tensors: dict[str, Any], episodes: int, seed: int = 0
+    task_id: str, module_name: str, stored: StoredModule, episodes: int, seed: int = 0
 ) -> float:
-    """Zero-shot success of a stored actor on one module of a task, over ``episodes`` episodes.
+    """Zero-shot success of a stored module's actor on one module of a task, over ``episodes`` episodes.
 
     Modules before the probed one are driven by the sub-goal-seeking script of ``check_task``
     (so that the probed module gets control in its usual states); later modules stay still.
@@ -92,14 +92,11 @@ def probe_success(
     composer = Composer(spec)
     index = spec.module_names.index(module_name)
     view = composer.views[index]
-    hidden = tuple(
-        int(t.shape[0]) for k, t in sorted(tensors.items()) if k.startswith("actor.") and k.endswith(".bias")
-    )
-    config = DDPGConfig(hidden=hidden[:-1])
+    config = DDPGConfig(hidden=stored.descriptor.hidden)
     learner = DDPGLearner(
         view.obs_dim, view.goal_dim, 4, spec.max_episode_steps, view.compute_reward, config, seed
     )
-    load_learner_tensors(learner, tensors)
+    load_learner_tensors(learner, stored.tensors)
 
     class ProbeController:
         learners: list[Any] = []

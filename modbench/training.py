@@ -51,6 +51,11 @@ class Controller(Protocol):
         ...
 
 
+def eval_seed(seed: int) -> int:
+    """The seed of a run's evaluation environment (kept apart from its training environment's)."""
+    return seed + 1_000_003
+
+
 def run_episode(
     env: gymnasium.Env,
     composer: Composer,
@@ -94,7 +99,8 @@ def evaluate(
     """Deterministic test episodes: (success rate, mean return, per-module success rates)."""
     names = composer.task.module_names
     results = [run_episode(env, composer, controller, rng=None) for _ in range(episodes)]
-    module = {n: float(np.mean([module_successes(e, names)[n] for e in results])) for n in names}
+    successes = [module_successes(e, names) for e in results]
+    module = {n: float(np.mean([s[n] for s in successes])) for n in names}
     return (
         float(np.mean([e.success for e in results])),
         float(np.mean([e.rewards.sum() for e in results])),
@@ -133,7 +139,7 @@ def train_loop(
     explore_rng = np.random.default_rng(np.random.SeedSequence([seed, 1]))
     env.reset(seed=seed)
     env.action_space.seed(seed)
-    eval_env.reset(seed=seed + 1_000_003)
+    eval_env.reset(seed=eval_seed(seed))
     envs = {"train": env, "eval": eval_env}
     counters = {"epoch": 0, "env_steps": 0, "updates": 0, "wall_s": 0.0}
     curve: list[EvalPoint] = []
@@ -159,11 +165,7 @@ def train_loop(
 
     if not curve:
         record(0)
-    if (
-        budget.stop_at_success is not None
-        and curve[-1].epoch > 0
-        and curve[-1].success_rate >= budget.stop_at_success
-    ):
+    if budget.stops_after(curve[-1]):  # resumed after the stopping epoch
         return curve
     for epoch in range(int(counters["epoch"]) + 1, budget.epochs + 1):
         for _ in range(budget.cycles):
@@ -187,6 +189,6 @@ def train_loop(
             for learner in controller.learners:
                 learner.update_targets()
         record(epoch)
-        if budget.stop_at_success is not None and curve[-1].success_rate >= budget.stop_at_success:
+        if budget.stops_after(curve[-1]):
             break
     return curve
