@@ -6,6 +6,7 @@ import argparse
 import json
 import logging
 import os
+import shlex
 import sys
 import warnings
 from collections.abc import Sequence
@@ -19,7 +20,9 @@ from modbench.registry import task_spec
 
 if TYPE_CHECKING:
     from modbench.agents import Budget, EvalPoint
+    from modbench.matrix import Matrix
     from modbench.repository import ModuleRepository
+    from modbench.runner import MatrixReport
 
 EXIT_USAGE = 2
 
@@ -293,18 +296,18 @@ def cmd_train(args: argparse.Namespace) -> int:
     return 0
 
 
-def cmd_run(args: argparse.Namespace) -> int:
+def _run_with_progress(matrix: Matrix, results: Path, args: argparse.Namespace) -> MatrixReport:
+    """Run a matrix with a progress bar (runs done, each running run's epoch) and print the outcome."""
     from tqdm import tqdm
 
-    from modbench.matrix import load_matrix
     from modbench.runner import run_matrix
 
-    matrix = load_matrix(args.matrix)
-    results = Path(args.results or f"results/{matrix.name}")
     total = len(matrix.runs())
     seeds = list(matrix.seeds)
-    scenarios = len(matrix.scenarios)
-    print(f"matrix {matrix.name}: {total} runs ({scenarios} scenario(s), seeds {seeds}) -> {results}")
+    print(
+        f"matrix {matrix.name}: {total} runs ({len(matrix.scenarios)} scenario(s), seeds {seeds}) "
+        f"-> {results}"
+    )
     with tqdm(total=total, desc=f"{matrix.name}", unit="run") as bar:
 
         def progress(epochs: dict[str, int]) -> None:
@@ -326,7 +329,68 @@ def cmd_run(args: argparse.Namespace) -> int:
         print(f"  redone (its files were corrupted): {results / key}")
     for key, error in report.failed.items():
         print(f"  FAILED {results / key}: {error} (details in error.txt)")
+    return report
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    from modbench.matrix import load_matrix
+
+    matrix = load_matrix(args.matrix)
+    report = _run_with_progress(matrix, Path(args.results or f"results/{matrix.name}"), args)
     return 1 if report.failed else 0
+
+
+def cmd_report(args: argparse.Namespace) -> int:
+    from modbench.report import build_report
+
+    outputs = build_report(Path(args.results), Path(args.out) if args.out else None)
+    print(f"report: {outputs.html}\nreport: {outputs.pdf}\nmetrics: {outputs.metrics}")
+    return 0
+
+
+def cmd_regress(args: argparse.Namespace) -> int:
+    from modbench.analysis import load_result_set, metric_rows
+    from modbench.matrix import load_matrix
+    from modbench.regress import compare, read_reference, reference_document
+    from modbench.store import write_json
+
+    reference_path = Path(args.reference)
+    reference = None if args.update_reference else read_reference(reference_path)  # refuse a bad one early
+    matrix = load_matrix(args.profile)
+    if args.without_transfer:
+        matrix = matrix.without_transfer()
+    suffix = "-without-transfer" if args.without_transfer else ""
+    results = Path(args.results or f"results/{matrix.name}{suffix}")
+    _run_with_progress(matrix, results, args)
+    result_set = load_result_set(results)
+    rows = metric_rows(result_set)
+    if result_set.missing:
+        for m in result_set.missing:
+            print(f"  missing run {m.key}: {m.reason}")
+        print(f"regress: FAILED: {len(result_set.missing)} run(s) missing; rerun to complete them")
+        return 1
+    if args.update_reference:
+        command = "modbench " + shlex.join(args.argv)
+        write_json(reference_path, reference_document(rows, result_set, command))
+        print(f"regress: wrote the reference {reference_path} ({results})")
+        return 0
+    assert reference is not None
+    lines = compare(reference, rows)
+    _table(
+        ("scenario", "arm", "quantity", "metric", "reference [95% CI]", "tolerance", "measured", "status"),
+        [
+            (g.scenario, g.arm, g.quantity, g.metric, f"{g.reference:.3f} [{g.low:.3f}, {g.high:.3f}]",
+             f"{g.tolerance:.3f}", "—" if g.measured is None else f"{g.measured:.3f}", g.status)
+            for g in lines
+        ],
+    )  # fmt: skip
+    bad = [g for g in lines if g.status != "ok"]
+    if bad:
+        names = sorted({f"{g.metric} ({g.scenario} {g.arm} {g.quantity})" for g in bad})
+        print(f"regress: FAILED: {len(bad)} of {len(lines)} metric(s) regressed: {', '.join(names)}")
+        return 1
+    print(f"regress: passed: {len(lines)} metric(s) within tolerance of {reference_path}")
+    return 0
 
 
 def cmd_scenario(args: argparse.Namespace) -> int:
@@ -403,6 +467,17 @@ def _add_budget_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--threads", type=_positive, default=1, help="torch threads (default 1)")
 
 
+def _add_runner_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--workers", type=_positive, default=os.cpu_count() or 1, help="worker processes (default: cores)"
+    )
+    p.add_argument(
+        "--backend", choices=["local", "ray"], default="local",
+        help="local: a process pool on this machine (default); ray: Ray tasks (local instance or --address)",
+    )  # fmt: skip
+    p.add_argument("--address", help="address of an existing Ray cluster (with --backend ray)")
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(
         prog="modbench",
@@ -456,16 +531,44 @@ def build_parser() -> argparse.ArgumentParser:
         "yet, in a pool of worker processes; each run gets its own directory under --results.",
     )
     p.add_argument("matrix", help="matrix TOML file, or a profile name (see modbench/profiles)")
-    p.add_argument(
-        "--workers", type=_positive, default=os.cpu_count() or 1, help="worker processes (default: cores)"
-    )
     p.add_argument("--results", help="results folder (default results/MATRIX-NAME)")
-    p.add_argument(
-        "--backend", choices=["local", "ray"], default="local",
-        help="local: a process pool on this machine (default); ray: Ray tasks (local instance or --address)",
-    )  # fmt: skip
-    p.add_argument("--address", help="address of an existing Ray cluster (with --backend ray)")
+    _add_runner_arguments(p)
     p.set_defaults(func=cmd_run)
+
+    p = sub.add_parser(
+        "report",
+        help="write report.html, report.pdf and metrics.json for a results folder",
+        description="Compute the transfer metrics (jumpstart, asymptotic performance, area under the "
+        "success curve, transfer ratio, forward transfer, time to 60%% success and its reduction, "
+        "per task and per module, with 95%% bootstrap intervals over seeds; IQM and probability of "
+        "improvement across scenarios) and render them, with the learning curves, the thesis' claims "
+        "and the provenance, into one self-contained HTML file and the same content as PDF.",
+    )
+    p.add_argument("results", help="results folder written by 'modbench run' (e.g. results/smoke)")
+    p.add_argument("--out", help="folder of the report files (default: the results folder)")
+    p.set_defaults(func=cmd_report)
+
+    p = sub.add_parser(
+        "regress",
+        help="CI gate: run (or reuse) a profile and compare its transfer metrics with a reference",
+        description="Run the profile's matrix (finished runs are reused), compute its transfer metrics "
+        "and compare each with the committed reference: a metric regresses when it falls below the "
+        "reference value by more than the tolerance taken from the reference's 95%% interval "
+        "(at least 0.05, or 10%% for the transfer ratio). Exits 1 on a regression or a missing run.",
+    )
+    p.add_argument("--profile", default="ci", help="matrix profile or file (default ci)")
+    p.add_argument("--reference", required=True, help="reference JSON, e.g. reports/reference/gate/ci.json")
+    p.add_argument("--results", help="results folder (default results/PROFILE)")
+    p.add_argument(
+        "--update-reference", action="store_true",
+        help="write the measured metrics as the new reference (with this command) instead of comparing",
+    )  # fmt: skip
+    p.add_argument(
+        "--without-transfer", action="store_true",
+        help="run every mddpg arm with transfer none and no sources (the gate must then fail)",
+    )  # fmt: skip
+    _add_runner_arguments(p)
+    p.set_defaults(func=cmd_regress)
 
     repo = sub.add_parser("repo", help="the module repository: list, show, remove trained modules")
     repo_sub = repo.add_subparsers(dest="what", required=True, metavar="WHAT", parser_class=_Parser)
@@ -532,6 +635,7 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
+    args.argv = list(sys.argv[1:] if argv is None else argv)  # recorded next to what a command writes
     logging.basicConfig(
         level=logging.INFO if args.verbose else logging.WARNING, format="%(levelname)s %(name)s: %(message)s"
     )

@@ -76,6 +76,40 @@ class Matrix:
                     )
         return out
 
+    def manifest(self) -> dict[str, Any]:
+        """What a results folder was meant to hold (``matrix.json``): the report compares it with
+        the finished runs, so that a missing run is named instead of silently averaged away."""
+        return {
+            "name": self.name,
+            "description": self.description,
+            "seeds": list(self.seeds),
+            "budget": dataclasses.asdict(self.budget),
+            "scenarios": [
+                {"name": s.name, "description": s.description, "target": s.target,
+                 "arms": [{"name": a.name, "agent": a.agent} for a in s.arms
+                          if self.arms is None or a.name in self.arms]}
+                for s in self.scenarios
+            ],
+            "runs": [{"key": r.key, "scenario": r.scenario, "arm": r.arm, "seed": r.seed}
+                     for r in self.runs()],
+        }  # fmt: skip
+
+    def without_transfer(self) -> Matrix:
+        """The same matrix with every M-DDPG arm learning from scratch (transfer ``none``, no
+        sources): what the regression gate must catch as a regression."""
+        scenarios = tuple(
+            dataclasses.replace(
+                s,
+                arms=tuple(
+                    dataclasses.replace(a, settings={**a.settings, "transfer": "none", "sources": {}})
+                    if a.agent == "mddpg" else a
+                    for a in s.arms
+                ),
+            )
+            for s in self.scenarios
+        )  # fmt: skip
+        return dataclasses.replace(self, scenarios=scenarios)
+
 
 def resolve_matrix_path(name_or_path: str) -> Path:
     """A matrix file, or the name of a shipped profile (``smoke``, ...)."""

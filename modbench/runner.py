@@ -24,11 +24,13 @@ from typing import Any
 from modbench.errors import ModbenchError
 from modbench.matrix import Matrix, RunSpec
 from modbench.store import (
+    MATRIX_FILE,
     CorruptRunError,
     finished_curve,
     is_finished,
     write_failed_run,
     write_finished_run,
+    write_json,
 )
 
 log = logging.getLogger(__name__)
@@ -177,6 +179,7 @@ def run_matrix(
         raise ModbenchError(f"unknown backend {backend!r}; choose one of: {', '.join(BACKENDS)}")
     specs = matrix.runs()
     report = MatrixReport(total=len(specs))
+    write_json(results / MATRIX_FILE, matrix.manifest())
     todo = pending_runs(matrix, results, report)
     if not todo:
         return report

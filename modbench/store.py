@@ -70,6 +70,7 @@ DONE_FILE = "DONE"
 ERROR_FILE = "error.txt"
 LOG_FILE = "log.txt"
 RUN_INFO_FILE = "run_info.json"
+MATRIX_FILE = "matrix.json"  # at the root of a results folder: the runs it was meant to hold
 
 
 class CorruptRunError(Exception):

@@ -1,0 +1,253 @@
+"""The report of a results folder: one template rendered to a self-contained HTML file and to PDF.
+
+``build_report(results, out)`` reads the folder (``modbench.analysis``), computes the metrics,
+draws the plots (matplotlib/seaborn, embedded as PNG data URIs: no external resources), renders
+``reports/templates/report.html.j2`` (installed as ``modbench.templates``) and writes
+``report.html``, ``report.pdf`` (WeasyPrint, from the same HTML) and ``metrics.json``.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import platform
+import warnings
+from dataclasses import asdict, dataclass
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+from modbench import metrics
+from modbench.analysis import (
+    TASK,
+    Aggregate,
+    MetricRow,
+    ResultSet,
+    aggregates,
+    load_result_set,
+    metric_rows,
+)
+from modbench.claims import Claim, thesis_claims
+from modbench.errors import ModbenchError
+from modbench.store import atomic_write_text, write_json
+
+TEMPLATE = "report.html.j2"
+METRIC_COLUMNS = (
+    ("jumpstart", "Jumpstart"),
+    ("asymptotic", "Asymptotic"),
+    ("auc", "Area (AUC)"),
+    ("transfer_ratio", "Transfer ratio"),
+    ("forward_transfer", "Forward transfer"),
+    ("ttt_epochs", "Epochs to 60%"),
+    ("ttt_env_steps", "Env steps to 60%"),
+    ("ttt_reduction", "Reduction in epochs to 60%"),
+)
+
+
+@dataclass(frozen=True)
+class Outputs:
+    html: Path
+    pdf: Path
+    metrics: Path
+
+
+def _require_report_packages() -> None:
+    missing = []
+    for module in ("matplotlib", "seaborn", "jinja2", "weasyprint", "rliable"):
+        try:
+            __import__(module)
+        except ImportError:
+            missing.append(module)
+    if missing:
+        raise ModbenchError(
+            f"the report needs {', '.join(missing)}: install them with pip install 'modbench[report]' "
+            "(or make install)"
+        )
+
+
+def build_report(results_root: Path, out: Path | None = None) -> Outputs:
+    """Write ``report.html``, ``report.pdf`` and ``metrics.json`` for a results folder."""
+    _require_report_packages()
+    results = load_result_set(results_root)
+    if not results.arms:
+        raise ModbenchError(f"{results_root}: no finished run to report on (run 'modbench run' first)")
+    out = out or results_root
+    out.mkdir(parents=True, exist_ok=True)
+    rows = metric_rows(results)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", FutureWarning)  # arch's RandomState deprecation, inside rliable
+        aggregate = aggregates(results)
+    claims = thesis_claims(results, rows)
+    context = _context(results, rows, aggregate, claims)
+    html = _render(context)
+    outputs = Outputs(out / "report.html", out / "report.pdf", out / "metrics.json")
+    atomic_write_text(outputs.html, html)
+    write_json(
+        outputs.metrics,
+        {
+            "matrix": results.name,
+            "rows": [r.record() for r in rows],
+            "aggregates": [asdict(a) for a in aggregate],
+            "claims": [asdict(c) for c in claims],
+            "missing_runs": [asdict(m) for m in results.missing],
+        },
+    )
+    _write_pdf(html, outputs.pdf)
+    return outputs
+
+
+def _render(context: dict[str, Any]) -> str:
+    import jinja2
+
+    template_text = resources.files("modbench.templates").joinpath(TEMPLATE).read_text(encoding="utf-8")
+    env = jinja2.Environment(autoescape=True, undefined=jinja2.StrictUndefined)
+    return env.from_string(template_text).render(**context)
+
+
+def _write_pdf(html: str, path: Path) -> None:
+    import logging
+
+    import weasyprint
+
+    logging.getLogger("weasyprint").setLevel(logging.ERROR)
+    logging.getLogger("fontTools").setLevel(logging.ERROR)
+    pdf = weasyprint.HTML(string=html).write_pdf()
+    tmp = path.with_name(f".{path.name}.tmp")
+    tmp.write_bytes(pdf)
+    tmp.replace(path)
+
+
+# --- the template's context ------------------------------------------------------------------------
+
+
+def _fmt(value: float | None, metric: str) -> str:
+    if value is None or not math.isfinite(value):
+        return "—"
+    if metric == "ttt_env_steps":
+        return f"{value:,.0f}"
+    if metric == "ttt_epochs":
+        return f"{value:.1f}"
+    if metric == "ttt_reduction":
+        return f"{value:.0%}"
+    return f"{value:.2f}"
+
+
+def _cell(row: MetricRow | None) -> dict[str, str]:
+    if row is None:
+        return {"value": "", "interval": "", "note": ""}
+    interval = ""
+    if math.isfinite(row.low) and math.isfinite(row.high) and (row.low, row.high) != (row.value, row.value):
+        interval = f"[{_fmt(row.low, row.metric)}, {_fmt(row.high, row.metric)}]"
+    return {"value": _fmt(row.value, row.metric), "interval": interval, "note": row.note}
+
+
+def _metric_tables(results: ResultSet, rows: list[MetricRow]) -> dict[str, list[dict[str, Any]]]:
+    tables: dict[str, list[dict[str, Any]]] = {}
+    for scenario in results.scenarios:
+        table = []
+        for arm_name, _ in scenario.arms:
+            arm = results.arm(scenario.name, arm_name)
+            if arm is None:
+                continue
+            for quantity in (TASK, *arm.modules):
+                by_metric = {
+                    r.metric: r
+                    for r in rows
+                    if (r.scenario, r.arm, r.quantity) == (scenario.name, arm_name, quantity)
+                }
+                any_row = next(iter(by_metric.values()))
+                table.append(
+                    {
+                        "arm": arm_name,
+                        "reference": arm_name == scenario.reference,
+                        "quantity": "task success" if quantity == TASK else f"module {quantity}",
+                        "n": f"{any_row.n_runs}/{len(results.expected_seeds) or any_row.n_runs}",
+                        "cells": [_cell(by_metric.get(m)) for m, _ in METRIC_COLUMNS],
+                    }
+                )
+        tables[scenario.name] = table
+    return tables
+
+
+def _context(
+    results: ResultSet, rows: list[MetricRow], aggregate: list[Aggregate], claims: list[Claim]
+) -> dict[str, Any]:
+    from modbench import plots
+
+    scenarios = []
+    tables = _metric_tables(results, rows)
+    for scenario in results.scenarios:
+        present = [a for a, _ in scenario.arms if results.arm(scenario.name, a) is not None]
+        scenarios.append(
+            {
+                "name": scenario.name,
+                "description": scenario.description,
+                "target": scenario.target,
+                "reference": scenario.reference or "none (no DDPG+HER arm: no transfer metrics)",
+                "curves": plots.scenario_curves(results, scenario.name, present) if present else None,
+                "table": tables.get(scenario.name, []),
+                "missing": [m for m in results.missing if m.scenario == scenario.name],
+            }
+        )
+    return {
+        "title": f"modbench report — {results.name}",
+        "results": results,
+        "root": str(results.root),
+        "description": results.description,
+        "scenarios": scenarios,
+        "columns": [label for _, label in METRIC_COLUMNS],
+        "missing": results.missing,
+        "expected_runs": sum(len(a.seeds) for a in results.arms.values()) + len(results.missing),
+        "notes": results.notes,
+        "claims": claims,
+        "aggregates": aggregate,
+        "aggregate_plot": plots.aggregate_plot(aggregate) if aggregate else None,
+        "similarity": plots.similarity_heatmap(results),
+        "provenance": _provenance(results),
+        "threshold": f"{metrics.THRESHOLD:.0%}",
+    }
+
+
+def _provenance(results: ResultSet) -> list[tuple[str, str]]:
+    def distinct(values: list[Any]) -> str:
+        shown = list(
+            dict.fromkeys(json.dumps(v, sort_keys=True) if isinstance(v, dict) else str(v) for v in values)
+        )
+        return "; ".join(shown) if shown else "unknown"
+
+    prov = results.provenance
+    packages: dict[str, list[str]] = {}
+    for p in prov:
+        for name, version in (p.get("packages") or {}).items():
+            packages.setdefault(name, []).append(str(version))
+    wall = sum(float(a.wall_s.sum()) for a in results.arms.values())
+    budget = results.budget
+    items = [
+        ("matrix (profile)", results.name),
+        ("results folder", str(results.root)),
+        ("seeds", ", ".join(map(str, results.expected_seeds))),
+        ("budget", ", ".join(f"{k} {v}" for k, v in budget.items())),
+        (
+            "protocol",
+            f"epoch = {budget.get('cycles', '?')} cycles x {budget.get('rollouts_per_cycle', '?')} "
+            f"rollouts x {budget.get('workers_equivalent', 1)} worker(s)-equivalent, "
+            f"{budget.get('updates_per_cycle', '?')} updates per cycle, "
+            f"{budget.get('test_episodes', '?')} test episodes",
+        ),
+        (
+            "runs",
+            f"{sum(len(a.seeds) for a in results.arms.values())} finished, {len(results.missing)} missing",
+        ),
+        ("git commit", distinct([(p.get("git") or {}).get("commit") for p in prov])),
+        ("uncommitted changes", distinct([(p.get("git") or {}).get("dirty") for p in prov])),
+        (
+            "machine",
+            distinct([f"{p.get('machine')}, {p.get('cpu_count')} CPUs, {p.get('platform')}" for p in prov]),
+        ),
+        ("python", distinct([p.get("python") for p in prov])),
+        ("torch threads per run", distinct([p.get("torch_threads") for p in prov])),
+        ("training wall time (sum over runs)", f"{wall:,.0f} s ({wall / 3600:.2f} h)"),
+        ("report rendered on", f"{platform.node()} ({platform.platform()})"),
+    ]
+    items += [(f"package {name}", distinct(v)) for name, v in sorted(packages.items())]
+    return items
