@@ -5,7 +5,7 @@ BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed-stamp
 PROFILE ?= default
 
-.PHONY: install test test-fast check benchmark clean
+.PHONY: install test test-fast check benchmark regress regress-reference clean
 
 $(STAMP): pyproject.toml constraints.txt
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -26,10 +26,22 @@ check: install
 	$(BIN)/mypy
 
 # The matrix of the profile (default: thesis Scenarios 1 and 2) into results/$(PROFILE); finished
-# runs are skipped, so an interrupted benchmark goes on where it stopped. (The report comes with
-# the report issue.)
+# runs are skipped, so an interrupted benchmark goes on where it stopped. Then the report
+# (report.html, report.pdf, metrics.json in the same folder), written even when some runs failed:
+# it names them; the target then still fails with the runner's status.
 benchmark: install
-	$(BIN)/modbench run $(PROFILE) --results results/$(PROFILE)
+	$(BIN)/modbench run $(PROFILE) --results results/$(PROFILE); status=$$?; \
+	$(BIN)/modbench report results/$(PROFILE) && exit $$status
+
+# The CI regression gate: the ci profile's transfer metrics against the committed reference.
+GATE_REFERENCE := reports/reference/gate/ci.json
+regress: install
+	$(BIN)/modbench regress --profile ci --reference $(GATE_REFERENCE) --results results/ci
+
+# Rewrite the gate's reference from a fresh run of the ci profile (its command is recorded in it).
+regress-reference: install
+	rm -rf results/gate-reference
+	$(BIN)/modbench regress --profile ci --reference $(GATE_REFERENCE) --results results/gate-reference --update-reference
 
 clean:
 	rm -rf $(VENV) build dist *.egg-info .pytest_cache .mypy_cache .ruff_cache

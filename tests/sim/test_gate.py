@@ -1,0 +1,36 @@
+"""The regression gate can fail: the ci matrix with transfer disabled regresses against the reference."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from modbench.cli import main
+from modbench.regress import read_reference
+
+REFERENCE = Path(__file__).resolve().parents[2] / "reports" / "reference" / "gate" / "ci.json"
+
+pytestmark = pytest.mark.slow
+
+
+def test_reference_was_made_by_the_projects_own_command():
+    reference = read_reference(REFERENCE)
+    assert reference["command"].startswith("modbench regress --profile ci ")
+    assert "--update-reference" in reference["command"]
+    jumpstarts = [
+        r for r in reference["rows"] if r["metric"] == "jumpstart" and r["quantity"] == "reach_object"
+    ]
+    assert jumpstarts and all(r["value"] > 0.5 for r in jumpstarts)  # the reach module transfers
+
+
+def test_gate_fails_with_transfer_disabled_and_names_the_metric(tmp_path, capsys):
+    code = main(
+        ["regress", "--profile", "ci", "--reference", str(REFERENCE), "--without-transfer",
+         "--results", str(tmp_path / "results"), "--workers", "2"]
+    )  # fmt: skip
+    out = capsys.readouterr().out
+    assert code == 1
+    failed = [line for line in out.splitlines() if line.startswith("regress: FAILED")]
+    assert failed and "jumpstart (thesis-s1 mddpg-from-reach reach_object)" in failed[0]
+    assert "jumpstart (thesis-s2 mddpg-from-reach reach_object)" in failed[0]

@@ -1,0 +1,111 @@
+"""The report of a real (toy, smoke-profile) results folder: HTML, PDF, missing runs, bad input."""
+
+from __future__ import annotations
+
+import json
+import re
+import shutil
+import subprocess
+
+import pytest
+
+from modbench.cli import main
+from modbench.matrix import load_matrix
+from modbench.report import build_report
+from modbench.runner import run_matrix
+from modbench.store import DONE_FILE, ERROR_FILE
+
+pytestmark = pytest.mark.slow
+
+
+@pytest.fixture(scope="module")
+def smoke_results(tmp_path_factory):
+    root = tmp_path_factory.mktemp("smoke")
+    report = run_matrix(load_matrix("smoke"), root, workers=2)
+    assert len(report.finished) == 4
+    return root
+
+
+def test_report_is_self_contained_html_and_a_pdf(smoke_results, tmp_path):
+    out = build_report(smoke_results, tmp_path)
+    html = out.html.read_text(encoding="utf-8")
+    for heading in (
+        "Thesis claims vs measured",
+        "Scenario toy-push",
+        "Aggregates across scenarios",
+        "Provenance",
+    ):
+        assert heading in html
+    images = re.findall(r'<img src="([^"]+)"', html)
+    assert len(images) >= 3  # the scenario's curves, the aggregates, the similarity heatmap
+    assert all(src.startswith("data:image/png;base64,") for src in images)
+    assert not re.search(r'(src|href)="(https?:)?//', html) and "<link" not in html and "url(" not in html
+    assert "missing" not in html.split("Thesis claims")[0]  # every run is there: no warning
+    assert "Jumpstart" in html and "mddpg-from-reach" in html and "ddpg_her-scratch" in html
+    assert out.pdf.read_bytes().startswith(b"%PDF")
+    rows = json.loads(out.metrics.read_text())["rows"]
+    jumpstart = [r for r in rows if r["metric"] == "jumpstart" and r["quantity"] == "reach_object"]
+    assert len(jumpstart) == 1 and jumpstart[0]["n_runs"] == 2
+
+
+@pytest.mark.skipif(shutil.which("pdftoppm") is None, reason="needs poppler's pdftoppm")
+def test_pdf_renders_to_page_images(smoke_results, tmp_path):
+    out = build_report(smoke_results, tmp_path)
+    subprocess.run(["pdftoppm", "-r", "30", "-png", str(out.pdf), str(tmp_path / "page")], check=True)
+    pages = sorted(tmp_path.glob("page*.png"))
+    assert len(pages) >= 2 and all(p.stat().st_size > 2000 for p in pages)
+    text = subprocess.run(["pdftotext", str(out.pdf), "-"], capture_output=True, text=True, check=True).stdout
+    assert "Thesis claims vs measured" in text and "Jumpstart" in text
+
+
+def test_missing_and_failed_runs_are_named_not_averaged_away(smoke_results, tmp_path):
+    root = tmp_path / "results"
+    shutil.copytree(smoke_results, root)
+    runs = sorted(p for p in root.iterdir() if p.is_dir() and "mddpg" in p.name)
+    shutil.rmtree(runs[0])  # never ran
+    (runs[1] / DONE_FILE).unlink()
+    (runs[1] / ERROR_FILE).write_text("RuntimeError: the simulator crashed\ntraceback ...\n")
+    out = build_report(root, tmp_path / "report")
+    html = out.html.read_text(encoding="utf-8")
+    assert "2 of 4 runs are missing" in html
+    assert runs[0].name in html and "not run" in html
+    assert runs[1].name in html and "failed: RuntimeError: the simulator crashed" in html
+    missing = json.loads(out.metrics.read_text())["missing_runs"]
+    assert sorted(m["key"] for m in missing) == sorted([runs[0].name, runs[1].name])
+    assert "mddpg-from-reach" not in {r["arm"] for r in json.loads(out.metrics.read_text())["rows"]}
+
+
+def test_report_cli_errors_are_one_line(tmp_path, capsys):
+    assert main(["report", str(tmp_path / "nowhere")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and "no such results folder" in err
+    (tmp_path / "matrix.json").write_text("{not json")
+    assert main(["report", str(tmp_path)]) == 2
+    assert "matrix.json" in capsys.readouterr().err
+
+
+def test_regress_refuses_a_bad_reference_before_running(tmp_path, capsys):
+    bad = tmp_path / "ref.json"
+    bad.write_text(json.dumps({"format": 1, "rows": [{"metric": "auc"}]}))
+    assert (
+        main(["regress", "--profile", "smoke", "--reference", str(bad), "--results", str(tmp_path / "r")])
+        == 2
+    )
+    assert "rows must be a list" in capsys.readouterr().err
+    assert not (tmp_path / "r").exists()  # nothing ran
+    assert main(["regress", "--profile", "smoke", "--reference", str(tmp_path / "none.json")]) == 2
+    assert "--update-reference" in capsys.readouterr().err
+
+
+@pytest.mark.skipif(shutil.which("chromium") is None, reason="needs a headless Chromium")
+def test_headless_chromium_renders_the_html(smoke_results, tmp_path):
+    out = build_report(smoke_results, tmp_path)
+    shot = tmp_path / "shot.png"
+    subprocess.run(
+        ["chromium", "--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking",
+         "--disable-component-update", "--disable-sync", "--no-first-run",
+         f"--user-data-dir={tmp_path / 'ud'}",
+         f"--screenshot={shot}", "--window-size=1280,2400", out.html.as_uri()],
+        check=True, capture_output=True, timeout=120,
+    )  # fmt: skip
+    assert shot.stat().st_size > 20_000  # a page with plots, not a blank one
