@@ -10,7 +10,7 @@ robot base. A task's ``observation`` vector holds the features it provides, in c
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -88,3 +88,45 @@ class FeatureLayout:
     def get(self, observation: np.ndarray, name: str) -> np.ndarray:
         """The feature ``name`` of ``observation`` (shape ``(..., size)`` -> ``(..., k)``)."""
         return observation[..., self.slice(name)]
+
+
+#: The canonical frame's anchor: the centre of Fetch's object-spawn region on its table surface
+#: (Fetch's initial gripper x, y; its table top z). Fetch's world frame is the canonical frame.
+CANONICAL_TABLE_ANCHOR = (1.346, 0.749, 0.400)
+
+
+@dataclass(frozen=True)
+class CanonicalFrame:
+    """A simulator's world frame -> the canonical frame: a rotation, then a translation.
+
+    ``rotation`` (3x3, row-major) turns the simulator's axes into the robot-base-aligned canonical
+    axes (x forward from the robot base, y to its left, z up); ``anchor`` is the simulator's point
+    (centre of its object-spawn region on the table surface) that lands on
+    ``CANONICAL_TABLE_ANCHOR``. Distances are preserved, so goal thresholds carry over unchanged;
+    sharing a workspace location lets a module trained in one simulator see familiar positions in
+    another.
+    """
+
+    rotation: tuple[tuple[float, float, float], ...]
+    anchor: tuple[float, float, float]
+    matrix: np.ndarray = field(init=False, repr=False, compare=False)
+    shift: np.ndarray = field(init=False, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        r = np.asarray(self.rotation, dtype=np.float64)
+        if r.shape != (3, 3) or not np.allclose(r @ r.T, np.eye(3)) or np.linalg.det(r) < 0:
+            raise SpecError(f"canonical frame: rotation must be a proper 3x3 rotation, got {self.rotation}")
+        object.__setattr__(self, "matrix", r)
+        object.__setattr__(self, "shift", np.asarray(CANONICAL_TABLE_ANCHOR) - r @ np.asarray(self.anchor))
+
+    def position(self, p: np.ndarray) -> np.ndarray:
+        """Simulator positions ``(..., 3)`` -> canonical positions ``(..., 3)``."""
+        return np.asarray(p @ self.matrix.T + self.shift)
+
+    def vector(self, v: np.ndarray) -> np.ndarray:
+        """Simulator displacements or angular velocities ``(..., 3)`` -> canonical ``(..., 3)``."""
+        return np.asarray(v @ self.matrix.T)
+
+    def to_simulator(self, v: np.ndarray) -> np.ndarray:
+        """Canonical displacements ``(..., 3)`` (the action's x, y, z) -> simulator axes."""
+        return np.asarray(v @ self.matrix)

@@ -12,3 +12,8 @@ for _name, _spec in TOY_TASKS.items():
     register_task(_spec, "modbench.tasks.toy:ToyTask", {"task": _name})
 for _name, _spec in FETCH_TASKS.items():
     register_task(_spec, "modbench.tasks.fetch:FetchTask", {"task": _name})
+
+from modbench.tasks.metaworld_tasks import METAWORLD_TASKS  # noqa: E402
+
+for _name, _spec in METAWORLD_TASKS.items():
+    register_task(_spec, "modbench.tasks.metaworld_tasks:MetaWorldTask", {"task": _name})
