@@ -384,7 +384,7 @@ def cmd_regress(args: argparse.Namespace) -> int:
             for g in lines
         ],
     )  # fmt: skip
-    bad = [g for g in lines if g.status != "ok"]
+    bad = [g for g in lines if g.status in ("REGRESSED", "missing")]
     if bad:
         names = sorted({f"{g.metric} ({g.scenario} {g.arm} {g.quantity})" for g in bad})
         print(f"regress: FAILED: {len(bad)} of {len(lines)} metric(s) regressed: {', '.join(names)}")

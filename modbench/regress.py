@@ -37,7 +37,7 @@ class GateLine:
     high: float
     tolerance: float
     measured: float | None
-    status: str  # "ok", "REGRESSED", "missing"
+    status: str  # "ok", "improved" (above the interval by more than the tolerance), "REGRESSED", "missing"
 
 
 def tolerance(metric: str, value: float, low: float) -> float:
@@ -95,6 +95,11 @@ def compare(reference: dict[str, Any], rows: list[MetricRow]) -> list[GateLine]:
             lines.append(GateLine(*key, value, low, high, tol, None, "missing"))
             continue
         now = row.value if math.isfinite(row.value) else None
-        regressed = now is None or now < value - tol
-        lines.append(GateLine(*key, value, low, high, tol, now, "REGRESSED" if regressed else "ok"))
+        lines.append(GateLine(*key, value, low, high, tol, now, _status(now, value, high, tol)))
     return lines
+
+
+def _status(now: float | None, value: float, high: float, tol: float) -> str:
+    if now is None or now < value - tol:
+        return "REGRESSED"
+    return "improved" if now > high + tol else "ok"

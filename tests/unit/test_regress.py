@@ -1,0 +1,47 @@
+"""The gate's comparison: tolerances from the reference's interval, regressions, missing rows."""
+
+from __future__ import annotations
+
+import pytest
+
+from modbench.analysis import MetricRow
+from modbench.regress import compare, gated_rows, tolerance
+
+
+def row(metric: str, value: float, low: float, high: float, quantity: str = "reach_object") -> MetricRow:
+    return MetricRow("s", "mddpg", quantity, metric, value, low, high, 2, 2)
+
+
+def reference(*rows: MetricRow) -> dict:
+    return {"format": 1, "rows": [r.record() for r in rows]}
+
+
+def test_tolerance_is_the_lower_half_interval_with_a_floor():
+    assert tolerance("jumpstart", 0.9, 0.7) == pytest.approx(0.2)
+    assert tolerance("jumpstart", 0.9, 0.9) == pytest.approx(0.05)  # a point interval still tolerates noise
+    assert tolerance("transfer_ratio", 10.0, 10.0) == pytest.approx(1.0)  # 10% of its own scale
+
+
+def test_compare_flags_a_drop_beyond_the_tolerance_only():
+    ref = reference(row("jumpstart", 0.9, 0.8, 1.0), row("auc", 0.5, 0.5, 0.5))
+    ok = compare(ref, [row("jumpstart", 0.81, 0.7, 0.9), row("auc", 0.46, 0.4, 0.5)])
+    assert [line.status for line in ok] == ["ok", "ok"]
+    bad = compare(ref, [row("jumpstart", 0.79, 0.7, 0.9), row("auc", 0.7, 0.7, 0.7)])
+    assert [line.status for line in bad] == ["REGRESSED", "improved"]
+    assert bad[0].tolerance == pytest.approx(0.1)
+
+
+def test_a_missing_or_undefined_measurement_fails():
+    ref = reference(row("jumpstart", 0.9, 0.8, 1.0))
+    assert compare(ref, [])[0].status == "missing"
+    assert compare(ref, [row("jumpstart", float("nan"), float("nan"), float("nan"))])[0].status == "REGRESSED"
+
+
+def test_only_defined_higher_is_better_transfer_metrics_are_gated():
+    rows = [
+        row("jumpstart", 0.9, 0.8, 1.0),
+        row("ttt_epochs", 3.0, 2.0, 4.0),  # lower is better, and censored at times: not gated
+        row("transfer_ratio", float("nan"), float("nan"), float("nan")),  # undefined in the reference
+        MetricRow("s", "ddpg_her", "task", "auc", 0.1, 0.0, 0.2, 2, 0),  # the reference arm itself
+    ]
+    assert [r.metric for r in gated_rows(rows)] == ["jumpstart"]
