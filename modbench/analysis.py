@@ -259,11 +259,8 @@ def metric_rows(results: ResultSet, threshold: float = metrics.THRESHOLD) -> lis
                 continue
             base = reference if reference is not None and reference.arm != arm.arm else None
             for quantity in (TASK, *arm.modules):
-                if base is not None and quantity != TASK and quantity not in base.modules:
-                    base_q = None
-                else:
-                    base_q = base
-                out += _arm_rows(arm, base_q, quantity, threshold)
+                comparable = base is not None and (quantity == TASK or quantity in base.modules)
+                out += _arm_rows(arm, base if comparable else None, quantity, threshold)
     return out
 
 
