@@ -86,7 +86,8 @@ class Policy:
         self.device = torch.device(device)
         self.obs_norm = Normalizer(obs_dim, config.norm_eps, config.norm_clip)
         self.goal_norm = Normalizer(goal_dim, config.norm_eps, config.norm_clip)
-        self.actor = mlp([obs_dim + goal_dim, *config.hidden, action_dim], nn.Tanh()).to(self.device)
+        actor = mlp([obs_dim + goal_dim, *config.hidden, action_dim], nn.Tanh())
+        self.actor: nn.Module = actor.to(self.device)
 
     def inputs(self, obs: np.ndarray, goals: np.ndarray) -> torch.Tensor:
         """Clipped, normalized ``[o, g]`` as a float32 tensor: ``(n, obs_dim), (n, goal_dim) -> (n, d)``."""
@@ -136,16 +137,7 @@ class DDPGLearner:
         torch.manual_seed(seed)
         self.policy = Policy(obs_dim, goal_dim, action_dim, config, device)
         self.device = self.policy.device
-        self.critic = mlp([obs_dim + goal_dim + action_dim, *config.hidden, 1]).to(self.device)
-        self.target_actor = copy.deepcopy(self.policy.actor)
-        self.target_critic = copy.deepcopy(self.critic)
-        for p in (*self.target_actor.parameters(), *self.target_critic.parameters()):
-            p.requires_grad_(False)
-        # fused Adam: the same update rule in one kernel per step (about 10% faster here)
-        self.actor_optimizer = torch.optim.Adam(
-            self.policy.actor.parameters(), lr=config.lr_actor, fused=True
-        )
-        self.critic_optimizer = torch.optim.Adam(self.critic.parameters(), lr=config.lr_critic, fused=True)
+        self.use_networks(self.policy.actor, mlp([obs_dim + goal_dim + action_dim, *config.hidden, 1]))
         self.buffer = HERBuffer(
             obs_dim, goal_dim, action_dim, max_length, config.buffer_size, reward_fn, config.replay_k
         )
@@ -171,7 +163,8 @@ class DDPGLearner:
         """One gradient step of actor and critic on a fresh HER batch; returns (critic, actor) loss."""
         return self.update_on(self.sample(batch_size))
 
-    def update_on(self, batch: Batch) -> tuple[float, float]:
+    def losses(self, batch: Batch) -> tuple[torch.Tensor, torch.Tensor]:
+        """(critic loss, actor loss) on ``batch`` at the current parameters, graphs attached."""
         max_u = self.config.max_u
         x = self.policy.inputs(batch.obs, batch.goals)
         x_next = self.policy.inputs(batch.next_obs, batch.goals)
@@ -184,6 +177,10 @@ class DDPGLearner:
         critic_loss = (self.critic(torch.cat([x, u], dim=1)) - target).pow(2).mean()
         pi = self.policy.actor(x)
         actor_loss = -self.critic(torch.cat([x, pi], dim=1)).mean() + self.config.action_l2 * pi.pow(2).mean()
+        return critic_loss, actor_loss
+
+    def update_on(self, batch: Batch) -> tuple[float, float]:
+        critic_loss, actor_loss = self.losses(batch)
         # both gradients against the critic as it was before this step, as baselines computes them
         actor_params = list(self.policy.actor.parameters())
         actor_grads = torch.autograd.grad(actor_loss, actor_params)
@@ -194,6 +191,23 @@ class DDPGLearner:
         self.critic_optimizer.step()
         self.actor_optimizer.step()
         return float(critic_loss.detach()), float(actor_loss.detach())
+
+    def use_networks(self, actor: nn.Module, critic: nn.Module) -> None:
+        """Install actor and critic (the constructor's, or task-conditioned ones), with their target
+        copies and fresh optimizers."""
+        self.policy.actor = actor.to(self.device)
+        self.critic: nn.Module = critic.to(self.device)
+        self.target_actor: nn.Module = copy.deepcopy(self.policy.actor)
+        self.target_critic: nn.Module = copy.deepcopy(self.critic)
+        for p in (*self.target_actor.parameters(), *self.target_critic.parameters()):
+            p.requires_grad_(False)
+        # fused Adam: the same update rule in one kernel per step (about 10% faster here)
+        self.actor_optimizer = torch.optim.Adam(
+            self.policy.actor.parameters(), lr=self.config.lr_actor, fused=True
+        )
+        self.critic_optimizer = torch.optim.Adam(
+            self.critic.parameters(), lr=self.config.lr_critic, fused=True
+        )
 
     @torch.no_grad()
     def update_targets(self) -> None:

@@ -1,0 +1,101 @@
+"""``finetune``: the non-modular fine-tuning ablation (is it modularity, or only transfer, that helps?).
+
+A monolithic DDPG+HER network (actor, critic, normalizers: the whole of ``ddpg_her``'s learner) is
+trained on one source task, then copied whole into the target's learner, which trains on the
+target at the matrix budget. The source network is pre-trained here, by this agent, for the
+stated budget (``pretrain_epochs`` x ``pretrain_cycles``, see ``modbench.baselines.pretraining``);
+no stored network is read, so the source budget is always known and recorded in ``run_info``.
+
+Both networks observe the canonical 25-dim input, so the copy is exact where the features agree
+(Push <-> Pick-and-Place: the same 25 features) and still defined from Reach (its missing object
+features are zero, the weights reading them untrained).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import asdict
+from pathlib import Path
+from typing import Any
+
+from modbench.agents import Budget, EvalPoint, OnEpoch
+from modbench.baselines.pretraining import (
+    CanonicalController,
+    Pretraining,
+    canonical_learner,
+    explore_rng,
+    open_sources,
+    pretraining_info,
+    target_reward,
+    train_cycle,
+    train_target,
+)
+from modbench.ddpg import DDPGConfig, learner_tensors, load_learner_tensors
+from modbench.errors import ModbenchError
+from modbench.registry import task_spec
+
+
+class FinetuneAgent:
+    def __init__(
+        self,
+        sources: list[str] | str | None = None,
+        pretrain_epochs: int = 1,
+        pretrain_cycles: int | None = None,
+        device: str = "cpu",
+        **config: Any,
+    ) -> None:
+        self.pretraining = Pretraining.parse("finetune", sources, pretrain_epochs, pretrain_cycles)
+        if len(self.pretraining.sources) != 1:
+            raise ModbenchError(
+                "finetune: copies one source network; name one source task, got "
+                f"{list(self.pretraining.sources)}"
+            )
+        self.device = device
+        self.config = DDPGConfig(**config)
+        self.info: dict[str, Any] = {}
+
+    def settings(self) -> dict[str, Any]:
+        return {**self.pretraining.settings(), "device": self.device, **asdict(self.config)}
+
+    def run_info(self) -> dict[str, Any]:
+        return self.info
+
+    def train(
+        self,
+        task_id: str,
+        budget: Budget,
+        seed: int,
+        on_epoch: OnEpoch | None = None,
+        checkpoint: Path | None = None,
+    ) -> list[EvalPoint]:
+        started = time.perf_counter()
+        task_spec(task_id)
+        (source,) = open_sources(self.pretraining, task_id, seed)
+        try:
+            cycles = self.pretraining.cycles_per_source("finetune", budget)
+            learner = canonical_learner(
+                source.spec, source.reward_fn, self.config, seed * 1000 + 100, self.device,
+                transitions=cycles * budget.episodes_per_cycle * source.spec.max_episode_steps,
+            )  # fmt: skip
+            controller = CanonicalController(learner, source.spec)
+            rng = explore_rng(seed)
+            batch = self.config.batch_size * budget.workers_equivalent
+            updates = sum(train_cycle(source, learner, controller, rng, budget, batch) for _ in range(cycles))
+            success = {source.id: source.success(controller, budget.test_episodes)}
+            tensors = learner_tensors(learner)
+            self.info = {
+                "pretraining": pretraining_info(
+                    self.pretraining, budget, [source], updates, started, success
+                ),
+                "copied": "actor, critic and normalizers of the source network",
+            }
+        finally:
+            source.close()
+        env, eval_env, reward_fn = target_reward(task_id)
+        try:
+            target = canonical_learner(task_spec(task_id), reward_fn, self.config, seed, self.device)
+            load_learner_tensors(target, tensors)
+            return train_target(target, task_id, (env, eval_env), budget, seed, on_epoch, checkpoint)
+        finally:
+            env.close()
+            eval_env.close()

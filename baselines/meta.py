@@ -1,0 +1,314 @@
+"""``reptile`` and ``maml_fo``: MAML-style initializations over the source tasks, then the target.
+
+Meta-parameters theta are an actor and a critic (the shared learner's networks, on the canonical
+25-dim input). Each meta-iteration visits every source task: its learner (own replay buffer,
+target networks and Adam moments, kept across iterations) is set to theta — actor, critic and
+their targets — and makes ``inner_cycles`` ordinary DDPG+HER cycles on that task (collect
+``episodes_per_cycle`` episodes, ``updates_per_cycle`` updates, move targets): the adapted
+parameters phi_i. Then the outer loop:
+
+- Reptile (Nichol et al. 2018): ``theta <- theta + meta_step * mean_i(phi_i - theta)``, applied as
+  the meta-gradient ``mean_i(theta - phi_i)`` to plain SGD with learning rate ``meta_step``;
+- first-order MAML (Finn et al. 2017, the first-order approximation): the meta-gradient is the
+  mean over tasks of the query-set gradient of the DDPG losses (critic loss for the critic,
+  actor loss for the actor) at phi_i, the query set being a fresh HER batch from task i's replay;
+  it goes to ``meta_optimizer`` (``adam``, default, or ``sgd``) with learning rate ``meta_lr``.
+
+The sources share one pair of observation/goal normalizers (statistics of every source's data).
+The initialization handed to the target's learner is theta plus those normalizer statistics.
+The pre-training budget is split equally among the sources (``modbench.baselines.pretraining``):
+``cycles_per_source // inner_cycles`` meta-iterations.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Iterable
+from dataclasses import asdict
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from torch import nn
+
+from modbench.agents import Budget, EvalPoint, OnEpoch
+from modbench.baselines.pretraining import (
+    CanonicalController,
+    Pretraining,
+    canonical_learner,
+    explore_rng,
+    open_sources,
+    pretraining_info,
+    target_reward,
+    train_cycle,
+    train_target,
+)
+from modbench.ddpg import DDPGConfig, DDPGLearner, learner_tensors, load_learner_tensors
+from modbench.errors import ModbenchError
+from modbench.registry import task_spec
+from modbench.replay import Batch
+
+META_OPTIMIZERS = ("adam", "sgd")
+NORMALIZERS = ("obs_norm.", "goal_norm.")
+
+
+# --- the meta-update arithmetic (unit-tested on problems with known answers) --------------------
+
+
+def reptile_gradient(meta: list[torch.Tensor], adapted: list[list[torch.Tensor]]) -> list[torch.Tensor]:
+    """``mean_i(theta - phi_i)`` per parameter: an SGD step of size eps on it gives
+    ``theta + eps * mean_i(phi_i - theta)``."""
+    return [
+        torch.stack([theta.detach() - phi[k].detach() for phi in adapted]).mean(0)
+        for k, theta in enumerate(meta)
+    ]
+
+
+def query_gradient(learner: DDPGLearner, batch: Batch) -> list[torch.Tensor]:
+    """Gradient of the DDPG losses on the query ``batch`` at the learner's current (adapted)
+    parameters: actor loss w.r.t. the actor's parameters, then critic loss w.r.t. the critic's
+    (the order of ``meta_parameters``)."""
+    critic_loss, actor_loss = learner.losses(batch)
+    actor = list(learner.policy.actor.parameters())
+    critic = list(learner.critic.parameters())
+    return [*torch.autograd.grad(actor_loss, actor), *torch.autograd.grad(critic_loss, critic)]
+
+
+def mean_gradients(per_task: list[list[torch.Tensor]]) -> list[torch.Tensor]:
+    return [torch.stack(parts).mean(0) for parts in zip(*per_task, strict=True)]
+
+
+def apply_meta_gradient(
+    params: Iterable[torch.Tensor], gradient: list[torch.Tensor], optimizer: torch.optim.Optimizer
+) -> None:
+    """One outer step: ``gradient`` as the parameters' gradient, then the optimizer's step."""
+    for p, g in zip(params, gradient, strict=True):
+        p.grad = g.detach().clone()
+    optimizer.step()
+    optimizer.zero_grad(set_to_none=True)
+
+
+class MetaParameters(nn.Module):
+    """theta: an actor and a critic of the learner's shapes (started from a fresh learner's)."""
+
+    def __init__(self, learner: DDPGLearner) -> None:
+        super().__init__()
+        import copy
+
+        self.actor = copy.deepcopy(learner.policy.actor)
+        self.critic = copy.deepcopy(learner.critic)
+        for p in self.parameters():
+            p.requires_grad_(True)
+
+    def load_into(self, learner: DDPGLearner) -> None:
+        """Set the learner's actor, critic and both targets to theta."""
+        actor, critic = self.actor.state_dict(), self.critic.state_dict()
+        learner.policy.actor.load_state_dict(actor)
+        learner.target_actor.load_state_dict(actor)
+        learner.critic.load_state_dict(critic)
+        learner.target_critic.load_state_dict(critic)
+
+    def tensors(self) -> dict[str, np.ndarray]:
+        out = {f"actor.{k}": v.detach().cpu().numpy() for k, v in self.actor.state_dict().items()}
+        out.update({f"critic.{k}": v.detach().cpu().numpy() for k, v in self.critic.state_dict().items()})
+        return out
+
+
+def learner_parameters(learner: DDPGLearner) -> list[torch.Tensor]:
+    """The learner's actor then critic parameters (the order of ``MetaParameters.parameters()``)."""
+    return [*learner.policy.actor.parameters(), *learner.critic.parameters()]
+
+
+# --- the agents ---------------------------------------------------------------------------------
+
+
+class _MetaInitAgent:
+    name = ""
+    method = ""
+
+    def __init__(
+        self,
+        sources: list[str] | str | None,
+        pretrain_epochs: int,
+        pretrain_cycles: int | None,
+        inner_cycles: int,
+        meta_lr: float,
+        meta_optimizer: str,
+        device: str,
+        config: dict[str, Any],
+    ) -> None:
+        self.pretraining = Pretraining.parse(self.name, sources, pretrain_epochs, pretrain_cycles)
+        if not isinstance(inner_cycles, int) or inner_cycles < 1:
+            raise ModbenchError(f"{self.name}: inner_cycles must be an integer >= 1, got {inner_cycles!r}")
+        if not isinstance(meta_lr, int | float) or meta_lr <= 0:
+            raise ModbenchError(f"{self.name}: the meta step size must be > 0, got {meta_lr!r}")
+        if meta_optimizer not in META_OPTIMIZERS:
+            raise ModbenchError(
+                f"{self.name}: unknown meta_optimizer {meta_optimizer!r}; "
+                f"choose one of {', '.join(META_OPTIMIZERS)}"
+            )
+        self.inner_cycles = inner_cycles
+        self.meta_lr = float(meta_lr)
+        self.meta_optimizer = meta_optimizer
+        self.device = device
+        self.config = DDPGConfig(**config)
+        self.info: dict[str, Any] = {}
+
+    def _meta_settings(self) -> dict[str, Any]:
+        raise NotImplementedError
+
+    def settings(self) -> dict[str, Any]:
+        return {
+            **self.pretraining.settings(), "inner_cycles": self.inner_cycles, **self._meta_settings(),
+            "device": self.device, **asdict(self.config),
+        }  # fmt: skip
+
+    def run_info(self) -> dict[str, Any]:
+        return self.info
+
+    def meta_train(self, task_id: str, budget: Budget, seed: int) -> dict[str, np.ndarray]:
+        """The meta-initialization (actor, critic, normalizer statistics) over the sources."""
+        started = time.perf_counter()
+        sources = open_sources(self.pretraining, task_id, seed)
+        try:
+            cycles = self.pretraining.cycles_per_source(self.name, budget)
+            iterations = cycles // self.inner_cycles
+            if iterations < 1:
+                raise ModbenchError(
+                    f"{self.name}: {cycles} pre-training cycle(s) per source is less than inner_cycles "
+                    f"= {self.inner_cycles}; raise pretrain_epochs or lower inner_cycles"
+                )
+            learners = [
+                canonical_learner(
+                    s.spec,
+                    s.reward_fn,
+                    self.config,
+                    seed * 1000 + 100 + i,
+                    self.device,
+                    transitions=iterations
+                    * self.inner_cycles
+                    * budget.episodes_per_cycle
+                    * s.spec.max_episode_steps,
+                )  # fmt: skip
+                for i, s in enumerate(sources)
+            ]
+            shared = learners[0].policy
+            for learner in learners[1:]:  # one pair of normalizers for every source
+                learner.policy.obs_norm, learner.policy.goal_norm = shared.obs_norm, shared.goal_norm
+            controllers = [CanonicalController(lr, s.spec) for lr, s in zip(learners, sources, strict=True)]
+            init = canonical_learner(
+                task_spec(task_id), learners[0].buffer.reward_fn, self.config, seed, self.device, 1
+            )
+            meta = MetaParameters(init)
+            optimizer = (
+                torch.optim.SGD(meta.parameters(), lr=self.meta_lr)
+                if self.meta_optimizer == "sgd"
+                else torch.optim.Adam(meta.parameters(), lr=self.meta_lr)
+            )
+            rng = explore_rng(seed)
+            batch = self.config.batch_size * budget.workers_equivalent
+            updates = 0
+            for _ in range(iterations):
+                per_task = []
+                for source, learner, controller in zip(sources, learners, controllers, strict=True):
+                    meta.load_into(learner)
+                    for _ in range(self.inner_cycles):
+                        updates += train_cycle(source, learner, controller, rng, budget, batch)
+                    per_task.append(self._meta_gradient(meta, learner, batch))
+                apply_meta_gradient(meta.parameters(), mean_gradients(per_task), optimizer)
+            for learner in learners:  # the sources' success at theta itself
+                meta.load_into(learner)
+            success = {
+                s.id: s.success(c, budget.test_episodes) for s, c in zip(sources, controllers, strict=True)
+            }
+            self.info = {
+                "pretraining": pretraining_info(
+                    self.pretraining,
+                    budget,
+                    sources,
+                    updates,
+                    started,
+                    success,
+                    method=self.method,
+                    meta_iterations=iterations,
+                    inner_cycles=self.inner_cycles,
+                    **self._meta_settings(),
+                )  # fmt: skip
+            }
+            norms = {k: v for k, v in learner_tensors(learners[0]).items() if k.startswith(NORMALIZERS)}
+            return {**meta.tensors(), **norms}
+        finally:
+            for source in sources:
+                source.close()
+
+    def _meta_gradient(self, meta: MetaParameters, learner: DDPGLearner, batch: int) -> list[torch.Tensor]:
+        raise NotImplementedError
+
+    def train(
+        self,
+        task_id: str,
+        budget: Budget,
+        seed: int,
+        on_epoch: OnEpoch | None = None,
+        checkpoint: Path | None = None,
+    ) -> list[EvalPoint]:
+        task_spec(task_id)
+        tensors = self.meta_train(task_id, budget, seed)
+        env, eval_env, reward_fn = target_reward(task_id)
+        try:
+            target = canonical_learner(task_spec(task_id), reward_fn, self.config, seed, self.device)
+            load_learner_tensors(target, tensors)
+            return train_target(target, task_id, (env, eval_env), budget, seed, on_epoch, checkpoint)
+        finally:
+            env.close()
+            eval_env.close()
+
+
+class ReptileAgent(_MetaInitAgent):
+    name, method = "reptile", "Reptile: theta <- theta + meta_step * mean(phi - theta)"
+
+    def __init__(
+        self,
+        sources: list[str] | str | None = None,
+        pretrain_epochs: int = 1,
+        pretrain_cycles: int | None = None,
+        inner_cycles: int = 1,
+        meta_step: float = 0.5,
+        device: str = "cpu",
+        **config: Any,
+    ) -> None:
+        super().__init__(
+            sources, pretrain_epochs, pretrain_cycles, inner_cycles, meta_step, "sgd", device, config
+        )
+
+    def _meta_settings(self) -> dict[str, Any]:
+        return {"meta_step": self.meta_lr}
+
+    def _meta_gradient(self, meta: MetaParameters, learner: DDPGLearner, batch: int) -> list[torch.Tensor]:
+        return reptile_gradient(list(meta.parameters()), [learner_parameters(learner)])
+
+
+class FOMAMLAgent(_MetaInitAgent):
+    name, method = "maml_fo", "first-order MAML: theta <- opt(theta, mean query gradient at phi)"
+
+    def __init__(
+        self,
+        sources: list[str] | str | None = None,
+        pretrain_epochs: int = 1,
+        pretrain_cycles: int | None = None,
+        inner_cycles: int = 1,
+        meta_lr: float = 1e-3,
+        meta_optimizer: str = "adam",
+        device: str = "cpu",
+        **config: Any,
+    ) -> None:
+        super().__init__(
+            sources, pretrain_epochs, pretrain_cycles, inner_cycles, meta_lr, meta_optimizer, device, config
+        )
+
+    def _meta_settings(self) -> dict[str, Any]:
+        return {"meta_lr": self.meta_lr, "meta_optimizer": self.meta_optimizer}
+
+    def _meta_gradient(self, meta: MetaParameters, learner: DDPGLearner, batch: int) -> list[torch.Tensor]:
+        return query_gradient(learner, learner.sample(batch))
