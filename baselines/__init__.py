@@ -14,6 +14,7 @@ from modbench.agents import register_agent
 from modbench.baselines.ddpg_her import DDPGHerAgent
 from modbench.baselines.finetune import FinetuneAgent
 from modbench.baselines.meta import FOMAMLAgent, ReptileAgent
+from modbench.baselines.mtl import MultiHeadAgent, OneHotAgent
 from modbench.baselines.sb3_ddpg_her import SB3DDPGHerAgent
 
 register_agent("ddpg_her", DDPGHerAgent)
@@ -21,3 +22,5 @@ register_agent("sb3_ddpg_her", SB3DDPGHerAgent)
 register_agent("finetune", FinetuneAgent)
 register_agent("reptile", ReptileAgent)
 register_agent("maml_fo", FOMAMLAgent)
+register_agent("mtl_onehot", OneHotAgent)
+register_agent("mtl_multihead", MultiHeadAgent)

@@ -1,0 +1,258 @@
+"""``mtl_onehot`` and ``mtl_multihead``: multi-task DDPG+HER on the sources, then the target.
+
+One learner (actor, critic, targets, optimizers, one pair of normalizers) on the canonical 25-dim
+input serves every task; each task keeps its own HER buffer (its own batched reward). Task slots
+are the sources in order, then the target's own new slot (``target_slot="new"``; or a source task
+id: the target reuses that source's slot). The networks are conditioned on the slot:
+
+- ``mtl_onehot``: the slot's one-hot is appended to the normalized input of actor and critic;
+- ``mtl_multihead``: a shared trunk (every hidden layer) with one output layer per slot.
+
+Pre-training (the issue's reading): the sources are trained jointly, each cycle collecting
+``episodes_per_cycle`` episodes on every source, then ``updates_per_cycle`` updates, each on one
+batch holding ``batch_size`` HER samples of every source (the sum of the tasks' losses). The
+target is then trained at the matrix budget in its slot. With ``joint=true`` (the other reading:
+sources and target trained together, counting only target steps), every target-phase update also
+replays the sources' pre-training data in the same batch; no source env steps are added then.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import asdict
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from torch import nn
+
+from modbench.agents import Budget, EvalPoint, OnEpoch
+from modbench.baselines.pretraining import (
+    ACTION_DIM,
+    CANONICAL_DIM,
+    GOAL_DIM,
+    CanonicalController,
+    Pretraining,
+    RewardFn,
+    canonical_learner,
+    explore_rng,
+    open_sources,
+    pretraining_info,
+    target_reward,
+    train_target,
+)
+from modbench.ddpg import DDPGConfig, DDPGLearner, mlp
+from modbench.errors import ModbenchError
+from modbench.registry import task_spec
+from modbench.replay import Batch, HERBuffer
+
+
+class TaskContext:
+    """The slot the networks are conditioned on: one slot for acting, or one per row of a batch."""
+
+    def __init__(self) -> None:
+        self.slot = 0
+        self.rows: torch.Tensor | None = None
+
+    def ids(self, n: int, device: torch.device) -> torch.Tensor:
+        if self.rows is not None and self.rows.shape[0] == n:
+            return self.rows.to(device)
+        return torch.full((n,), self.slot, dtype=torch.long, device=device)
+
+
+class TaskConditioned(nn.Module):
+    """``x (n, d) -> (n, out)`` conditioned on the context's slots: one-hot input or one head each."""
+
+    def __init__(
+        self,
+        in_dim: int,
+        hidden: tuple[int, ...],
+        out_dim: int,
+        slots: int,
+        heads: bool,
+        context: TaskContext,
+        out_activation: nn.Module | None = None,
+    ) -> None:
+        super().__init__()
+        self.slots, self.heads = slots, heads
+        self.context = context
+        if heads:
+            self.trunk = mlp([in_dim, *hidden], nn.ReLU())
+            self.head = nn.ModuleList(mlp([hidden[-1], out_dim]) for _ in range(slots))
+        else:
+            self.body = mlp([in_dim + slots, *hidden, out_dim])
+        self.out = out_activation if out_activation is not None else nn.Identity()
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        ids = self.context.ids(x.shape[0], x.device)
+        if not self.heads:
+            onehot = nn.functional.one_hot(ids, self.slots).to(x.dtype)
+            return self.out(self.body(torch.cat([x, onehot], dim=1)))
+        h = self.trunk(x)
+        every = torch.stack([head(h) for head in self.head], dim=1)  # (n, slots, out)
+        return self.out(every[torch.arange(x.shape[0], device=x.device), ids])
+
+
+class MultiTaskLearner(DDPGLearner):
+    """The shared learner with task-conditioned networks and one HER buffer per task.
+
+    ``select(task)`` points acting and storing at that task; ``update`` makes one step on a batch
+    of ``batch_size`` samples of every task in ``trained``.
+    """
+
+    def __init__(self, slots: int, heads: bool, **kwargs: Any) -> None:
+        super().__init__(**kwargs)
+        self.context = TaskContext()
+        hidden, d = self.config.hidden, CANONICAL_DIM + GOAL_DIM
+        actor = TaskConditioned(d, hidden, ACTION_DIM, slots, heads, self.context, nn.Tanh())
+        critic = TaskConditioned(d + ACTION_DIM, hidden, 1, slots, heads, self.context)
+        self.use_networks(actor, critic)
+        for net in (self.target_actor, self.target_critic):
+            net.context = self.context  # type: ignore[assignment]  # the copies share the context
+        self.buffers: dict[str, HERBuffer] = {}
+        self.slots: dict[str, int] = {}
+        self.trained: list[str] = []
+
+    def add_task(self, task: str, slot: int, buffer: HERBuffer) -> None:
+        self.buffers[task], self.slots[task] = buffer, slot
+
+    def select(self, task: str) -> None:
+        self.buffer = self.buffers[task]
+        self.context.slot = self.slots[task]
+
+    def update(self, batch_size: int | None = None) -> tuple[float, float]:
+        n = batch_size or self.config.batch_size
+        parts = [(t, self.buffers[t].sample(n, self.rng)) for t in self.trained if self.buffers[t].stored]
+        batch = Batch(
+            *(np.concatenate([getattr(b, f) for _, b in parts]) for f in Batch.__dataclass_fields__)
+        )
+        self.context.rows = torch.cat([torch.full((n,), self.slots[t], dtype=torch.long) for t, _ in parts])
+        try:
+            return self.update_on(batch)
+        finally:
+            self.context.rows = None
+
+
+class MultiTaskAgent:
+    name = ""
+    heads = False
+    conditioning = ""
+
+    def __init__(
+        self,
+        sources: list[str] | str | None = None,
+        pretrain_epochs: int = 1,
+        pretrain_cycles: int | None = None,
+        target_slot: str = "new",
+        joint: bool = False,
+        device: str = "cpu",
+        **config: Any,
+    ) -> None:
+        self.pretraining = Pretraining.parse(self.name, sources, pretrain_epochs, pretrain_cycles)
+        if target_slot != "new" and target_slot not in self.pretraining.sources:
+            raise ModbenchError(
+                f"{self.name}: target_slot must be 'new' or one of the sources "
+                f"{list(self.pretraining.sources)}, got {target_slot!r}"
+            )
+        if not isinstance(joint, bool):
+            raise ModbenchError(f"{self.name}: joint must be true or false, got {joint!r}")
+        self.target_slot = target_slot
+        self.joint = joint
+        self.device = device
+        self.config = DDPGConfig(**config)
+        self.info: dict[str, Any] = {}
+
+    def settings(self) -> dict[str, Any]:
+        return {
+            **self.pretraining.settings(), "target_slot": self.target_slot, "joint": self.joint,
+            "device": self.device, **asdict(self.config),
+        }  # fmt: skip
+
+    def run_info(self) -> dict[str, Any]:
+        return self.info
+
+    def _buffer(self, spec_steps: int, reward_fn: RewardFn, transitions: int) -> HERBuffer:
+        config = self.config
+        capacity = min(config.buffer_size, transitions)
+        return HERBuffer(
+            CANONICAL_DIM, GOAL_DIM, ACTION_DIM, spec_steps, capacity, reward_fn, config.replay_k
+        )
+
+    def train(
+        self,
+        task_id: str,
+        budget: Budget,
+        seed: int,
+        on_epoch: OnEpoch | None = None,
+        checkpoint: Path | None = None,
+    ) -> list[EvalPoint]:
+        started = time.perf_counter()
+        spec = task_spec(task_id)
+        sources = open_sources(self.pretraining, task_id, seed)
+        env, eval_env, reward_fn = target_reward(task_id)
+        try:
+            cycles = self.pretraining.cycles_per_source(self.name, budget)
+            names = list(self.pretraining.sources)
+            slots = len(names) + (1 if self.target_slot == "new" else 0)
+            learner = canonical_learner(
+                spec, reward_fn, self.config, seed, self.device,
+                learner_class=MultiTaskLearner, slots=slots, heads=self.heads,
+            )  # fmt: skip
+            assert isinstance(learner, MultiTaskLearner)
+            target_slot = len(names) if self.target_slot == "new" else names.index(self.target_slot)
+            learner.add_task(task_id, target_slot, learner.buffer)
+            for i, source in enumerate(sources):
+                steps = source.spec.max_episode_steps
+                transitions = cycles * budget.episodes_per_cycle * steps
+                learner.add_task(source.id, i, self._buffer(steps, source.reward_fn, transitions))
+            controllers = [CanonicalController(learner, s.spec) for s in sources]
+            rng = explore_rng(seed)
+            batch = self.config.batch_size * budget.workers_equivalent
+            learner.trained = names
+            updates = 0
+            for _ in range(cycles):
+                for source, controller in zip(sources, controllers, strict=True):
+                    learner.select(source.id)
+                    source.collect(learner, controller, rng, budget.episodes_per_cycle)
+                for _ in range(budget.updates_per_cycle):
+                    learner.update(batch)
+                    updates += 1
+                learner.update_targets()
+            success = {}
+            for source, controller in zip(sources, controllers, strict=True):
+                learner.select(source.id)
+                success[source.id] = source.success(controller, budget.test_episodes)
+            self.info = {
+                "pretraining": pretraining_info(
+                    self.pretraining,
+                    budget,
+                    sources,
+                    updates,
+                    started,
+                    success,
+                    method=f"joint multi-task DDPG+HER ({self.conditioning})",
+                    target_slot=self.target_slot,
+                    joint=self.joint,
+                    batch_per_update=f"{batch} samples of each of {len(names)} source(s)",
+                )  # fmt: skip
+            }
+            for source in sources:
+                source.close()
+            sources = []
+            learner.select(task_id)
+            learner.trained = [task_id, *names] if self.joint else [task_id]
+            return train_target(learner, task_id, (env, eval_env), budget, seed, on_epoch, checkpoint)
+        finally:
+            for source in sources:
+                source.close()
+            env.close()
+            eval_env.close()
+
+
+class OneHotAgent(MultiTaskAgent):
+    name, heads, conditioning = "mtl_onehot", False, "task one-hot input"
+
+
+class MultiHeadAgent(MultiTaskAgent):
+    name, heads, conditioning = "mtl_multihead", True, "shared trunk, one head per task"
