@@ -17,3 +17,8 @@ from modbench.tasks.metaworld_tasks import METAWORLD_TASKS  # noqa: E402
 
 for _name, _spec in METAWORLD_TASKS.items():
     register_task(_spec, "modbench.tasks.metaworld_tasks:MetaWorldTask", {"task": _name})
+
+from modbench.tasks.robosuite_tasks import ROBOSUITE_TASKS  # noqa: E402
+
+for _name, _spec in ROBOSUITE_TASKS.items():
+    register_task(_spec, "modbench.tasks.robosuite_tasks:RobosuiteTask", {"task": _name})

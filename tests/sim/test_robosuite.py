@@ -1,0 +1,98 @@
+"""robosuite adapters (Panda, OSC_POSITION): every check passes, HER clients train on them."""
+
+import numpy as np
+import pytest
+
+from modbench.checks import check_task
+from modbench.registry import make_task, task_ids, task_spec
+
+pytest.importorskip("robosuite")
+
+ROBOSUITE = [t for t in task_ids() if task_spec(t).simulator == "robosuite"]
+
+
+def test_four_robosuite_tasks_are_registered():
+    assert {t.split("/")[1] for t in ROBOSUITE} == {
+        "RobosuiteReach-v0", "RobosuitePush-v0", "RobosuitePickAndPlace-v0", "RobosuiteStack-v0"
+    }  # fmt: skip
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("task", ROBOSUITE)
+def test_check_task_passes(task):
+    failed = [f"{r.name}: {r.message}" for r in check_task(task) if not r.passed]
+    assert failed == []
+
+
+def test_canonical_axes_and_gripper_sign():
+    """+x, +y, +z of the action move the gripper along +x, +y, +z; gripper +1 opens the fingers."""
+    env = make_task("modbench/RobosuitePickAndPlace-v0")
+    layout = env.unwrapped.layout
+    obs, _ = env.reset(seed=0)
+    for axis in range(3):
+        start = layout.get(obs["observation"], "ee_pos")
+        action = np.zeros(4, dtype=np.float32)
+        action[axis] = 1.0
+        for _ in range(5):
+            obs, *_ = env.step(action)
+        move = layout.get(obs["observation"], "ee_pos") - start
+        assert move[axis] > 0.03 and np.all(np.abs(np.delete(move, axis)) < 0.02), (axis, move)
+        # the velocity feature is the displacement per control step, in the same axes
+        assert layout.get(obs["observation"], "ee_velp")[axis] > 0.005
+    for _ in range(5):
+        obs, *_ = env.step(np.array([0, 0, 0, -1], dtype=np.float32))
+    closed = layout.get(obs["observation"], "gripper_state")
+    for _ in range(5):
+        obs, *_ = env.step(np.array([0, 0, 0, 1], dtype=np.float32))
+    opened = layout.get(obs["observation"], "gripper_state")
+    assert np.all(opened > closed + 0.005) and np.all(opened > 0)
+
+
+def test_goals_drive_the_reward_not_robosuite():
+    env = make_task("modbench/RobosuitePush-v0")
+    obs, _ = env.reset(seed=4)
+    compute = env.unwrapped.compute_reward
+    assert compute(obs["achieved_goal"], obs["achieved_goal"], None) == 0.0
+    assert compute(obs["achieved_goal"], obs["achieved_goal"] + 0.1, None) == -1.0
+    # the stack goal is cube B's top, and follows it
+    stack = make_task("modbench/RobosuiteStack-v0")
+    obs, _ = stack.reset(seed=0)
+    assert obs["desired_goal"][2] > obs["achieved_goal"][2] + 0.04
+
+
+@pytest.mark.parametrize("task", ROBOSUITE)
+def test_sb3_check_env_passes(task):
+    from stable_baselines3.common.env_checker import check_env
+
+    check_env(make_task(task).unwrapped, warn=True)
+
+
+@pytest.mark.slow
+def test_sb3_sac_with_her_trains_on_modbench_robosuite_reach():
+    from stable_baselines3 import SAC, HerReplayBuffer
+
+    env = make_task("modbench/RobosuiteReach-v0")
+    model = SAC(
+        "MultiInputPolicy",
+        env,
+        replay_buffer_class=HerReplayBuffer,
+        replay_buffer_kwargs={"n_sampled_goal": 4, "goal_selection_strategy": "future"},
+        learning_starts=100,
+        batch_size=64,
+        policy_kwargs={"net_arch": [64, 64]},
+        seed=0,
+        verbose=0,
+    )
+    model.learn(total_timesteps=150)
+    sample = model.replay_buffer.sample(256)
+    assert set(np.unique(sample.rewards.numpy())) <= {-1.0, 0.0}
+    assert (sample.rewards.numpy() == 0.0).any()  # relabelled through our batched compute_reward
+
+
+def test_perf_adapters_covers_robosuite(capsys):
+    from modbench.cli import main
+
+    main(["perf", "adapters", "--task", "modbench/RobosuiteReach-v0", "--steps", "20", "--chunks", "2",
+          "--min-ratio", "0"])  # fmt: skip
+    out = capsys.readouterr().out
+    assert "robosuite-raw/Lift-v0" in out and "ratio" in out
