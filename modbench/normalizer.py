@@ -3,6 +3,12 @@
 Statistics are sums in float64; ``std = sqrt(max(eps^2, E[x^2] - E[x]^2))`` and normalized
 values are clipped to ``[-clip, clip]``. Statistics change only when ``recompute`` is called
 (baselines recomputes them once per stored batch of episodes).
+
+As in baselines (``baselines/her/normalizer.py``: ``count`` is created with ``tf.ones_initializer``,
+``sum`` and ``sumsq`` with zeros), the count starts at 1: one phantom zero sample, so
+``E[x] = sum / (n + 1)`` and ``E[x^2] = sumsq / (n + 1)`` after n real samples. Early in training
+this shrinks the mean towards 0 and widens the std by about ``|mean| / sqrt(n)`` (for Fetch
+positions near 1 m, several times the true std over the first cycles).
 """
 
 from __future__ import annotations
@@ -11,13 +17,15 @@ import numpy as np
 
 
 class Normalizer:
+    INITIAL_COUNT = 1.0  # baselines' count variable starts at one, its sums at zero
+
     def __init__(self, size: int, eps: float = 0.01, clip: float = 5.0) -> None:
         self.size = size
         self.eps = eps
         self.clip = clip
         self.sum = np.zeros(size)
         self.sumsq = np.zeros(size)
-        self.count = 0.0
+        self.count = self.INITIAL_COUNT
         self.mean = np.zeros(size)
         self.std = np.ones(size)
 
@@ -29,7 +37,7 @@ class Normalizer:
         self.count += x.shape[0]
 
     def recompute(self) -> None:
-        if self.count == 0:
+        if self.count <= self.INITIAL_COUNT:  # nothing added yet: mean 0 and std 1, as baselines starts
             return
         self.mean = self.sum / self.count
         self.std = np.sqrt(np.maximum(self.eps**2, self.sumsq / self.count - np.square(self.mean)))

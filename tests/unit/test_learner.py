@@ -64,13 +64,28 @@ def test_buffer_overwrites_the_oldest_episode_when_full():
 
 
 def test_normalizer_matches_hand_computed_statistics():
+    # baselines' count starts at 1 (one phantom zero sample): 2 rows give count 3
     norm = Normalizer(2, eps=0.01, clip=5.0)
-    norm.update(np.array([[1.0, 5.0], [3.0, 5.0]]))
+    norm.update(np.array([[1.0, 0.0], [3.0, 0.0]]))
     norm.recompute()
-    np.testing.assert_allclose(norm.mean, [2.0, 5.0])
-    np.testing.assert_allclose(norm.std, [1.0, 0.01])  # zero variance -> eps
-    np.testing.assert_allclose(norm.normalize(np.array([4.0, 5.02])), [2.0, 2.0], rtol=1e-6)
-    np.testing.assert_allclose(norm.normalize(np.array([100.0, 5.0])), [5.0, 0.0])  # clipped
+    std = np.sqrt(10.0 / 3.0 - (4.0 / 3.0) ** 2)
+    np.testing.assert_allclose(norm.mean, [4.0 / 3.0, 0.0])
+    np.testing.assert_allclose(norm.std, [std, 0.01])  # zero variance -> eps
+    np.testing.assert_allclose(norm.normalize(np.array([4.0 / 3.0 + 2 * std, 0.02])), [2.0, 2.0], rtol=1e-6)
+    np.testing.assert_allclose(norm.normalize(np.array([100.0, 0.0])), [5.0, 0.0])  # clipped
+
+
+def test_normalizer_starts_as_baselines_and_loads_saved_statistics():
+    fresh = Normalizer(3)
+    fresh.recompute()  # nothing added: mean 0 and std 1 stay, also through a state round trip
+    fresh.load_state(Normalizer(3).state())
+    np.testing.assert_array_equal(fresh.mean, np.zeros(3))
+    np.testing.assert_array_equal(fresh.std, np.ones(3))
+    # statistics saved with a plain count (no phantom sample) load unchanged
+    saved = {"sum": np.array([2.0, 4.0, 6.0]), "sumsq": np.array([4.0, 16.0, 36.0]), "count": np.array([2.0])}
+    fresh.load_state(saved)
+    np.testing.assert_allclose(fresh.mean, [1.0, 2.0, 3.0])
+    np.testing.assert_allclose(fresh.std, [1.0, 2.0, 3.0])
 
 
 def _learner(**changes):
