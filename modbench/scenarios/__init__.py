@@ -48,7 +48,16 @@ def _refuse_unknown(table: dict[str, Any], allowed: set[str], where: str) -> Non
         raise ModbenchError(f"{where}: unknown key(s) {unknown}; valid keys: {sorted(allowed)}")
 
 
-def load_scenarios(path: Path = BUILTIN) -> dict[str, Scenario]:
+def load_scenarios(path: Path | None = None) -> dict[str, Scenario]:
+    """The scenarios of the file ``path``; by default those of every TOML file in this folder."""
+    if path is None:
+        merged: dict[str, Scenario] = {}
+        for file in [BUILTIN, *sorted(p for p in BUILTIN.parent.glob("*.toml") if p != BUILTIN)]:
+            for name, scenario in load_scenarios(file).items():
+                if name in merged:
+                    raise ModbenchError(f"{file}: scenario {name!r} is already defined in another file")
+                merged[name] = scenario
+        return merged
     try:
         data = tomllib.loads(path.read_text(encoding="utf-8"))
     except (OSError, tomllib.TOMLDecodeError) as error:
@@ -80,7 +89,7 @@ def load_scenarios(path: Path = BUILTIN) -> dict[str, Scenario]:
     return scenarios
 
 
-def get_scenario(name: str, path: Path = BUILTIN) -> Scenario:
+def get_scenario(name: str, path: Path | None = None) -> Scenario:
     scenarios = load_scenarios(path)
     if name not in scenarios:
         raise UnknownNameError("scenario", name, sorted(scenarios))
