@@ -28,6 +28,7 @@ from modbench.store import (
     ERROR_FILE,
     MATRIX_FILE,
     PROVENANCE_FILE,
+    RUN_INFO_FILE,
     CorruptRunError,
     finished_curve,
 )
@@ -53,7 +54,8 @@ class ArmCurves:
     success: np.ndarray  # (n_runs, n_points) test success of the task
     returns: np.ndarray  # (n_runs, n_points) mean test return
     modules: dict[str, np.ndarray]  # module name -> (n_runs, n_points) module success
-    wall_s: np.ndarray  # (n_runs,) wall seconds of each run
+    wall_s: np.ndarray  # (n_runs,) wall seconds of each run's target phase
+    pretraining_steps: np.ndarray  # (n_runs,) env steps spent on source tasks before the target (0: none)
 
     def quantity(self, name: str) -> np.ndarray:
         return self.success if name == TASK else self.modules[name]
@@ -116,7 +118,7 @@ def load_result_set(root: Path) -> ResultSet:
         ]
     else:
         expected = manifest["runs"]
-    runs: dict[tuple[str, str], list[tuple[int, dict[str, Any], list[dict[str, float]]]]] = {}
+    runs: dict[tuple[str, str], list[_FinishedRun]] = {}
     missing, configs, provenance = [], [], []
     for run in expected:
         run_dir = root / run["key"]
@@ -128,7 +130,10 @@ def load_result_set(root: Path) -> ResultSet:
             except CorruptRunError as error:
                 reason = f"corrupted ({error}); rerun the matrix to redo it"
             else:
-                runs.setdefault((run["scenario"], run["arm"]), []).append((int(run["seed"]), config, rows))
+                info = _read_json(run_dir / RUN_INFO_FILE) or {}
+                pretraining = int((info.get("pretraining") or {}).get("env_steps_total", 0))
+                finished = _FinishedRun(int(run["seed"]), config, rows, pretraining)
+                runs.setdefault((run["scenario"], run["arm"]), []).append(finished)
                 configs.append(config)
                 provenance.append(_read_json(run_dir / PROVENANCE_FILE) or {})
         elif (run_dir / ERROR_FILE).exists():
@@ -140,7 +145,7 @@ def load_result_set(root: Path) -> ResultSet:
             missing.append(MissingRun(run["key"], run["scenario"], run["arm"], int(run["seed"]), reason))
     arms = {}
     for (scenario, arm), found in sorted(runs.items()):
-        arms[(scenario, arm)] = _arm_curves(scenario, arm, sorted(found, key=lambda r: r[0]), notes)
+        arms[(scenario, arm)] = _arm_curves(scenario, arm, sorted(found, key=lambda r: r.seed), notes)
     if manifest is not None:
         scenarios = [
             ScenarioInfo(s["name"], s.get("description", ""), s["target"],
@@ -195,32 +200,38 @@ def _scenarios_from(arms: dict[tuple[str, str], ArmCurves]) -> list[ScenarioInfo
     ]  # fmt: skip
 
 
-def _arm_curves(
-    scenario: str, arm: str, found: list[tuple[int, dict[str, Any], list[dict[str, float]]]], notes: list[str]
-) -> ArmCurves:
-    lengths = [len(rows) for _, _, rows in found]
+@dataclass(frozen=True)
+class _FinishedRun:
+    seed: int
+    config: dict[str, Any]
+    rows: list[dict[str, float]]
+    pretraining_steps: int
+
+
+def _arm_curves(scenario: str, arm: str, found: list[_FinishedRun], notes: list[str]) -> ArmCurves:
+    lengths = [len(run.rows) for run in found]
     n = min(lengths)
     if len(set(lengths)) > 1:
         notes.append(
             f"{scenario} / {arm}: runs have {sorted(set(lengths))} evaluations (a stop rule ended some "
             f"early); metrics use the first {n} of each"
         )
-    first_rows = found[0][2][:n]
+    first_rows = found[0].rows[:n]
     module_names = [c.split("/", 1)[1] for c in first_rows[0] if c.startswith("success/")]
 
     def column(name: str) -> np.ndarray:
-        return np.array(
-            [[row.get(name, np.nan) for row in rows[:n]] for _, _, rows in found], dtype=np.float64
-        )
+        return np.array([[row.get(name, np.nan) for row in run.rows[:n]] for run in found], dtype=np.float64)
 
     return ArmCurves(
-        scenario=scenario, arm=arm, agent=str(found[0][1].get("agent")), task=str(found[0][1].get("task")),
-        seeds=tuple(seed for seed, _, _ in found),
+        scenario=scenario, arm=arm,
+        agent=str(found[0].config.get("agent")), task=str(found[0].config.get("task")),
+        seeds=tuple(run.seed for run in found),
         epochs=np.array([row["epoch"] for row in first_rows]),
         env_steps=np.array([row["env_steps"] for row in first_rows]),
         success=column("success_rate"), returns=column("mean_return"),
         modules={m: column(f"success/{m}") for m in module_names},
-        wall_s=np.array([rows[-1]["wall_s"] for _, _, rows in found]),
+        wall_s=np.array([run.rows[-1]["wall_s"] for run in found]),
+        pretraining_steps=np.array([run.pretraining_steps for run in found]),
     )  # fmt: skip
 
 

@@ -357,6 +357,14 @@ def cmd_regress(args: argparse.Namespace) -> int:
     reference_path = Path(args.reference)
     reference = None if args.update_reference else read_reference(reference_path)  # refuse a bad one early
     matrix = load_matrix(args.profile)
+    if args.arms:
+        matrix = matrix.with_arms(args.arms)
+        if reference is not None:
+            kept = [r for r in reference["rows"] if r["arm"] in args.arms]
+            print(
+                f"regress: comparing the {len(kept)} reference metric(s) of arms {', '.join(args.arms)} only"
+            )
+            reference = {**reference, "rows": kept}
     if args.without_transfer:
         matrix = matrix.without_transfer()
     suffix = "-without-transfer" if args.without_transfer else ""
@@ -562,6 +570,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--update-reference", action="store_true",
         help="write the measured metrics as the new reference (with this command) instead of comparing",
+    )  # fmt: skip
+    p.add_argument(
+        "--arms", nargs="+", metavar="ARM",
+        help="run and compare only these arms of the profile (default: all of them)",
     )  # fmt: skip
     p.add_argument(
         "--without-transfer", action="store_true",

@@ -94,6 +94,16 @@ class Matrix:
                      for r in self.runs()],
         }  # fmt: skip
 
+    def with_arms(self, arms: list[str]) -> Matrix:
+        """The same matrix keeping only ``arms`` (names of its scenarios' arms)."""
+        valid = sorted(
+            {a.name for s in self.scenarios for a in s.arms if self.arms is None or a.name in self.arms}
+        )
+        unknown = [a for a in arms if a not in valid]
+        if unknown:
+            raise ModbenchError(f"matrix {self.name}: unknown arm(s) {unknown}; it has: {', '.join(valid)}")
+        return dataclasses.replace(self, arms=tuple(arms))
+
     def without_transfer(self) -> Matrix:
         """The same matrix with every M-DDPG arm learning from scratch (transfer ``none``, no
         sources): what the regression gate must catch as a regression."""

@@ -169,6 +169,28 @@ def _metric_tables(results: ResultSet, rows: list[MetricRow]) -> dict[str, list[
     return tables
 
 
+def _budgets(results: ResultSet, scenario: str, arms: list[str]) -> list[dict[str, str]]:
+    """Per arm: target-task env steps (equal for every arm of a matrix) and source pre-training steps."""
+    out = []
+    for name in arms:
+        arm = results.arm(scenario, name)
+        assert arm is not None
+        pre = sorted(set(arm.pretraining_steps.tolist()))  # one value, or the range across seeds
+        out.append(
+            {
+                "arm": name,
+                "agent": arm.agent,
+                "seeds": ", ".join(map(str, arm.seeds)),
+                "target_steps": f"{arm.env_steps[-1]:,.0f}",
+                "pretraining_steps": "—"
+                if pre == [0]
+                else " to ".join(f"{p:,}" for p in dict.fromkeys((pre[0], pre[-1]))),
+                "wall_s": f"{arm.wall_s.mean():,.0f}",
+            }
+        )
+    return out
+
+
 def _context(
     results: ResultSet, rows: list[MetricRow], aggregate: list[Aggregate], claims: list[Claim]
 ) -> dict[str, Any]:
@@ -186,6 +208,7 @@ def _context(
                 "reference": scenario.reference or "none (no DDPG+HER arm: no transfer metrics)",
                 "curves": plots.scenario_curves(results, scenario.name, present) if present else None,
                 "table": tables.get(scenario.name, []),
+                "budgets": _budgets(results, scenario.name, present),
                 "missing": [m for m in results.missing if m.scenario == scenario.name],
             }
         )

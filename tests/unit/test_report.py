@@ -21,8 +21,9 @@ pytestmark = pytest.mark.slow
 @pytest.fixture(scope="module")
 def smoke_results(tmp_path_factory):
     root = tmp_path_factory.mktemp("smoke")
-    report = run_matrix(load_matrix("smoke"), root, workers=2)
-    assert len(report.finished) == 4
+    matrix = load_matrix("smoke")
+    report = run_matrix(matrix, root, workers=2)
+    assert len(report.finished) == len(matrix.runs()) and not report.failed
     return root
 
 
@@ -62,12 +63,13 @@ def test_missing_and_failed_runs_are_named_not_averaged_away(smoke_results, tmp_
     root = tmp_path / "results"
     shutil.copytree(smoke_results, root)
     runs = sorted(p for p in root.iterdir() if p.is_dir() and "mddpg" in p.name)
+    expected = len(json.loads((root / "matrix.json").read_text())["runs"])
     shutil.rmtree(runs[0])  # never ran
     (runs[1] / DONE_FILE).unlink()
     (runs[1] / ERROR_FILE).write_text("RuntimeError: the simulator crashed\ntraceback ...\n")
     out = build_report(root, tmp_path / "report")
     html = out.html.read_text(encoding="utf-8")
-    assert "2 of 4 runs are missing" in html
+    assert f"2 of {expected} runs are missing" in html
     assert runs[0].name in html and "not run" in html
     assert runs[1].name in html and "failed: RuntimeError: the simulator crashed" in html
     missing = json.loads(out.metrics.read_text())["missing_runs"]

@@ -43,7 +43,8 @@ def test_malformed_matrices_are_refused_with_file_and_key(tmp_path, text, messag
 def test_run_keys_are_deterministic_and_change_with_the_config():
     first, second = load_matrix("smoke").runs(), load_matrix("smoke").runs()
     assert [r.key for r in first] == [r.key for r in second]
-    assert len({r.key for r in first}) == len(first) == 4
+    arms = {a.name for a in load_matrix("smoke").scenarios[0].arms}
+    assert len({r.key for r in first}) == len(first) == 2 * len(arms)  # every arm, 2 seeds
     assert all(r.key.startswith(f"{r.scenario}.{r.arm}.seed{r.seed}.") for r in first)
 
 
@@ -51,10 +52,10 @@ def test_run_keys_are_deterministic_and_change_with_the_config():
 def test_smoke_matrix_runs_skips_finished_runs_and_redoes_corrupted_ones(tmp_path):
     matrix = load_matrix("smoke")
     report = run_matrix(matrix, tmp_path, workers=2)
-    assert len(report.finished) == 4 and not report.failed
+    assert len(report.finished) == len(matrix.runs()) and not report.failed
     frame = load_results(tmp_path)
     assert set(frame["run"]) == {r.key for r in matrix.runs()}
-    assert set(frame["arm"]) == {"mddpg-from-reach", "ddpg_her-scratch"}
+    assert set(frame["arm"]) == {a.name for a in matrix.scenarios[0].arms}
     run_dir = tmp_path / matrix.runs()[0].key
     assert {p.name for p in run_dir.iterdir()} >= {
         "config.json",
@@ -67,7 +68,7 @@ def test_smoke_matrix_runs_skips_finished_runs_and_redoes_corrupted_ones(tmp_pat
     stamps = {p: p.stat().st_mtime_ns for p in tmp_path.rglob("*") if p.is_file()}
 
     again = run_matrix(matrix, tmp_path, workers=2)
-    assert again.finished == [] and len(again.skipped) == 4
+    assert again.finished == [] and len(again.skipped) == len(matrix.runs())
 
     victim = tmp_path / matrix.runs()[0].key / "curve.csv"
     victim.write_text("epoch,env_steps\nnot,numbers\n")
@@ -81,7 +82,8 @@ def test_smoke_matrix_runs_skips_finished_runs_and_redoes_corrupted_ones(tmp_pat
 def test_a_failing_run_records_its_error_and_the_matrix_goes_on(tmp_path):
     path = _write(
         tmp_path,
-        'scenarios = ["toy-push"]\nseeds = [0]\n[settings]\nrepo = "/nonexistent/repository"\n'
+        'scenarios = ["toy-push"]\narms = ["mddpg-from-reach", "ddpg_her-scratch"]\nseeds = [0]\n'
+        '[settings]\nrepo = "/nonexistent/repository"\n'
         "[budget]\nepochs = 1\ncycles = 1\nupdates_per_cycle = 2\ntest_episodes = 1\n",
     )
     report = run_matrix(load_matrix(path), tmp_path / "results", workers=1)
@@ -93,6 +95,7 @@ def test_a_failing_run_records_its_error_and_the_matrix_goes_on(tmp_path):
 
 KILL_MATRIX = """name = "kill"
 scenarios = ["toy-push"]
+arms = ["mddpg-from-reach", "ddpg_her-scratch"]
 seeds = [0, 1]
 [budget]
 epochs = 4
