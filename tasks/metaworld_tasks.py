@@ -13,8 +13,15 @@ env_name=...)`` builds) and maps it onto the canonical features and action:
   position and its quaternion as Euler angles; every velocity is the difference between the
   current half (observation[0:18]) and the previous-frame half (observation[18:36]) of the
   observation, per control step, as Fetch's are.
-- **Action.** x, y, z rotated into Meta-World's axes (1 moves the mocap 1 cm, Meta-World's own
-  scale); the gripper sign flipped (canonical and Fetch: +1 opens; Meta-World: +1 closes).
+- **Action.** x, y, z rotated into Meta-World's axes; 1 moves the mocap target 5 cm a step
+  (``ACTION_SCALE``, Fetch's scale; Meta-World's own ``action_scale`` is 1 cm), so one canonical
+  action means about the same displacement in every simulator. Meta-World's mocap accumulates the
+  deltas and the hand follows it within a few steps: a held unit action moves the gripper centre
+  0.4, 1.3, 2.2, 2.9, 3.4-4.9 cm in successive steps (Fetch: 3.0, then 3.3 cm; robosuite 1 = 5 cm
+  too). At Meta-World's 1 cm the hand moved 0.1-0.9 cm a step, exploration spread the achieved
+  goals by ~2 cm per episode while reach-v3's goals lie 21-35 cm from the start, and DDPG+HER never
+  succeeded (0.00 up to 54,000 steps). The gripper sign is flipped (canonical and Fetch: +1 opens;
+  Meta-World: +1 closes).
 - **Goals.** ``desired_goal`` is Meta-World's target (``_target_pos``, hidden from its own
   partially observable observation); ``achieved_goal`` is the gripper centre (reach) or the
   object; success is Meta-World's own success distance (0.05 m for reach and push, 0.07 m for the
@@ -28,8 +35,9 @@ env_name=...)`` builds) and maps it onto the canonical features and action:
   Fetch's 50). T is the smallest multiple of 50 at least 1.2 x the step at which Meta-World's own
   scripted policy (``metaworld.policies``) first succeeded in the slowest of 20 episodes (for
   shelf-place the 19th; its slowest took 262): reach 83 -> 100, push 70 -> 100, pick-place
-  61 -> 100, push-wall 93 -> 150, pick-place-wall 102 -> 150, shelf-place 109 -> 150. The hand
-  moves at most 1 cm per step here (Fetch: 5 cm), hence T above Fetch's 50.
+  61 -> 100, push-wall 93 -> 150, pick-place-wall 102 -> 150, shelf-place 109 -> 150. Those
+  policies are written for Meta-World's 1 cm scale (their actions, clipped to [-1, 1], are scaled
+  by 0.01 / ``ACTION_SCALE`` to give the same mocap motion here), and so move at most 1 cm a step.
 """
 
 from __future__ import annotations
@@ -50,6 +58,8 @@ FRAME = CanonicalFrame(((0.0, 1.0, 0.0), (-1.0, 0.0, 0.0), (0.0, 0.0, 1.0)), (0.
 #: Meta-World's gripper opening (observation[3]) is the claws' distance over 0.1 m; each canonical
 #: finger offset is half of that distance.
 FINGER_PER_OPENING = 0.05
+#: metres the mocap target moves per unit of action per step: Fetch's 0.05 (Meta-World's own: 0.01)
+ACTION_SCALE = 0.05
 
 _ALL = tuple(f.name for f in CANONICAL_FEATURES)
 _ARM: tuple[str, ...] = ("ee_pos", "gripper_state", "ee_velp", "gripper_vel")
@@ -222,6 +232,7 @@ class MetaWorldTask(GoalTask):
         raw._freeze_rand_vec = False
         raw.seeded_rand_vec = True
         raw.max_path_length = max(raw.max_path_length, self.task_spec.max_episode_steps)
+        raw.action_scale = ACTION_SCALE
         self._env = raw
         self._mujoco = mujoco
         # tcp_center (the fingers' midpoint), with the two site ids looked up once

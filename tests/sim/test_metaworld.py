@@ -1,5 +1,7 @@
 """Meta-World v3 adapters: every check passes, Meta-World's own success agrees with ours."""
 
+import itertools
+
 import numpy as np
 import pytest
 
@@ -8,6 +10,8 @@ from modbench.registry import make_task, task_ids, task_spec
 
 pytest.importorskip("metaworld")
 
+#: Meta-World's own action scale (SawyerXYZEnv's default), which its scripted policies assume
+METAWORLD_ACTION_SCALE = 0.01
 METAWORLD = [t for t in task_ids() if task_spec(t).simulator == "metaworld"]
 
 
@@ -20,14 +24,20 @@ def _expert(task):
 
 
 def _expert_action(env, policy):
-    """Meta-World's scripted policy on its full observation (goal included), as a canonical action."""
-    from modbench.tasks.metaworld_tasks import FRAME
+    """Meta-World's scripted policy on its full observation (goal included), as a canonical action.
+
+    The policies are written for Meta-World's own action scale (1 = 1 cm of mocap motion per step);
+    the adapter's is Fetch's (1 = 5 cm), so their actions, clipped to [-1, 1] as Meta-World clips
+    them, are scaled by 0.01 / ACTION_SCALE: the mocap then moves as under Meta-World's own scale.
+    """
+    from modbench.tasks.metaworld_tasks import ACTION_SCALE, FRAME
 
     inner = env.unwrapped
     raw = inner.raw_observation.copy()
     raw[-3:] = inner._env._target_pos  # the partially observable observation hides the goal
-    a = policy.get_action(raw)
-    return np.array([*FRAME.vector(np.asarray(a[:3], dtype=np.float64)), -a[3]], dtype=np.float32)
+    a = np.clip(policy.get_action(raw), -1.0, 1.0)  # what Meta-World does, before scaling
+    move = FRAME.vector(np.asarray(a[:3], dtype=np.float64)) * (METAWORLD_ACTION_SCALE / ACTION_SCALE)
+    return np.array([*move, -a[3]], dtype=np.float32)
 
 
 def test_six_metaworld_tasks_are_registered():
@@ -85,21 +95,26 @@ def test_features_are_consistent_with_one_another(task):
 
 
 def test_canonical_axes_are_the_robot_base_axes():
-    """+x moves the hand away from the Sawyer's base (Meta-World +y), +z up, gripper +1 opens."""
+    """+x moves the hand away from the Sawyer's base (Meta-World +y), +z up, gripper +1 opens.
+
+    At Fetch's scale: five steps of a unit action move the gripper centre 9-12 cm along the axis
+    (Fetch: 16 cm; Meta-World's mocap leads its hand, which needs ~5 steps to reach 3.5-5 cm a step),
+    where Meta-World's own scale (1 cm) moved it about 2 cm.
+    """
     env = make_task("modbench/MetaWorldReach-v0")
     layout = env.unwrapped.layout
-    for axis in range(3):
+    for axis, sign in itertools.product(range(3), (1.0, -1.0)):
         obs, _ = env.reset(seed=0)
         start = layout.get(obs["observation"], "ee_pos")
         action = np.zeros(4, dtype=np.float32)
-        action[axis] = 1.0
-        for _ in range(10):
+        action[axis] = sign
+        for _ in range(5):
             obs, *_ = env.step(action)
         move = layout.get(obs["observation"], "ee_pos") - start
-        assert move[axis] > 0.05 and np.all(np.abs(np.delete(move, axis)) < 0.02), (axis, move)
+        assert sign * move[axis] > 0.08 and np.all(np.abs(np.delete(move, axis)) < 0.02), (axis, move)
         raw = env.unwrapped.raw_observation
         if axis == 0:
-            assert raw[1] - raw[19] > 0  # Meta-World's hand moved along +y
+            assert sign * (raw[1] - raw[19]) > 0  # Meta-World's hand moved along +y
     obs, _ = env.reset(seed=0)
     for _ in range(15):
         obs, *_ = env.step(np.array([0, 0, 0, -1], dtype=np.float32))
