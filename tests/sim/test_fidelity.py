@@ -4,6 +4,7 @@ import json
 import pathlib
 
 import pytest
+import torch
 
 from modbench.agents import Budget, make_agent
 from modbench.fidelity import summarize
@@ -30,7 +31,12 @@ def test_ours_is_never_significantly_below_sb3():
 @pytest.mark.slow
 def test_a_committed_reach_run_is_reproduced_by_the_current_code():
     committed = read_curve(FIDELITY / "reach" / "ddpg_her-seed0")
-    curve = make_agent("ddpg_her").train("modbench/FetchReach-v0", Budget(epochs=2, cycles=10), seed=0)
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)  # as 'modbench train' (--threads 1) made it: other counts sum floats otherwise
+    try:
+        curve = make_agent("ddpg_her").train("modbench/FetchReach-v0", Budget(epochs=2, cycles=10), seed=0)
+    finally:
+        torch.set_num_threads(threads)
     assert [p.env_steps for p in curve] == [row["env_steps"] for row in committed]
     assert [p.updates for p in curve] == [row["updates"] for row in committed]
     # the same machine type and torch build give the same floats; allow other CPUs one test episode

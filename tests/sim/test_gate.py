@@ -19,9 +19,10 @@ def test_reference_was_made_by_the_projects_own_command():
     assert reference["command"].startswith("modbench regress --profile ci ")
     assert "--update-reference" in reference["command"]
     jumpstarts = [
-        r for r in reference["rows"] if r["metric"] == "jumpstart" and r["quantity"] == "reach_object"
-    ]
-    assert jumpstarts and all(r["value"] > 0.5 for r in jumpstarts)  # the reach module transfers
+        r for r in reference["rows"]
+        if (r["arm"], r["quantity"], r["metric"]) == ("mddpg-from-reach", "reach_object", "jumpstart")
+    ]  # fmt: skip
+    assert len(jumpstarts) == 2 and all(r["value"] > 0.5 for r in jumpstarts)  # the reach module transfers
 
 
 def test_gate_fails_with_transfer_disabled_and_names_the_metric(tmp_path, capsys):
