@@ -31,6 +31,7 @@ from modbench.store import (
     RUN_INFO_FILE,
     CorruptRunError,
     finished_curve,
+    read_json,
 )
 
 REFERENCE_AGENT = "ddpg_her"  # each scenario's arms are compared with its DDPG+HER arm (the thesis' baseline)
@@ -130,12 +131,12 @@ def load_result_set(root: Path) -> ResultSet:
             except CorruptRunError as error:
                 reason = f"corrupted ({error}); rerun the matrix to redo it"
             else:
-                info = _read_json(run_dir / RUN_INFO_FILE) or {}
+                info = read_json(run_dir / RUN_INFO_FILE) or {}
                 pretraining = int((info.get("pretraining") or {}).get("env_steps_total", 0))
                 finished = _FinishedRun(int(run["seed"]), config, rows, pretraining)
                 runs.setdefault((run["scenario"], run["arm"]), []).append(finished)
                 configs.append(config)
-                provenance.append(_read_json(run_dir / PROVENANCE_FILE) or {})
+                provenance.append(read_json(run_dir / PROVENANCE_FILE) or {})
         elif (run_dir / ERROR_FILE).exists():
             first = (run_dir / ERROR_FILE).read_text(encoding="utf-8", errors="replace").strip().splitlines()
             reason = f"failed: {first[0] if first else 'no message'} (see {run_dir / ERROR_FILE})"
@@ -164,18 +165,11 @@ def load_result_set(root: Path) -> ResultSet:
     )
 
 
-def _read_json(path: Path) -> Any:
-    try:
-        return json.loads(path.read_text(encoding="utf-8"))
-    except (OSError, ValueError):
-        return None
-
-
 def _read_manifest(root: Path) -> dict[str, Any] | None:
     path = root / MATRIX_FILE
     if not path.exists():
         return None
-    manifest = _read_json(path)
+    manifest = read_json(path)
     if not isinstance(manifest, dict) or not isinstance(manifest.get("runs"), list):
         raise ModbenchError(
             f"{path}: unreadable or not a matrix manifest; rerun 'modbench run' to rewrite it"
@@ -184,7 +178,7 @@ def _read_manifest(root: Path) -> dict[str, Any] | None:
 
 
 def _run_identity(run_dir: Path) -> dict[str, Any]:
-    config = _read_json(run_dir / CONFIG_FILE) or {}
+    config = read_json(run_dir / CONFIG_FILE) or {}
     return {
         "scenario": config.get("scenario") or "-", "arm": config.get("arm") or config.get("agent", "?"),
         "seed": config.get("seed", 0), "agent": config.get("agent", "?"), "task": config.get("task", "?"),

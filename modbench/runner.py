@@ -28,6 +28,7 @@ from modbench.store import (
     CorruptRunError,
     finished_curve,
     is_finished,
+    read_json,
     write_failed_run,
     write_finished_run,
     write_json,
@@ -179,7 +180,9 @@ def run_matrix(
         raise ModbenchError(f"unknown backend {backend!r}; choose one of: {', '.join(BACKENDS)}")
     specs = matrix.runs()
     report = MatrixReport(total=len(specs))
-    write_json(results / MATRIX_FILE, matrix.manifest())
+    manifest = matrix.manifest()
+    if read_json(results / MATRIX_FILE) != manifest:  # rewritten only when the matrix changed
+        write_json(results / MATRIX_FILE, manifest)
     todo = pending_runs(matrix, results, report)
     if not todo:
         return report

@@ -45,7 +45,11 @@ def test_report_is_self_contained_html_and_a_pdf(smoke_results, tmp_path):
     assert "Jumpstart" in html and "mddpg-from-reach" in html and "ddpg_her-scratch" in html
     assert out.pdf.read_bytes().startswith(b"%PDF")
     rows = json.loads(out.metrics.read_text())["rows"]
-    jumpstart = [r for r in rows if r["metric"] == "jumpstart" and r["quantity"] == "reach_object"]
+    jumpstart = [
+        r
+        for r in rows
+        if (r["arm"], r["quantity"], r["metric"]) == ("mddpg-from-reach", "reach_object", "jumpstart")
+    ]
     assert len(jumpstart) == 1 and jumpstart[0]["n_runs"] == 2
 
 
