@@ -69,8 +69,8 @@ def build_report(results_root: Path, out: Path | None = None) -> Outputs:
     """Write ``report.html``, ``report.pdf`` and ``metrics.json`` for a results folder."""
     _require_report_packages()
     results = load_result_set(results_root)
-    if not results.arms:
-        raise ModbenchError(f"{results_root}: no finished run to report on (run 'modbench run' first)")
+    if not results.arms and not results.missing:
+        raise ModbenchError(f"{results_root}: no run to report on (run 'modbench run' first)")
     out = out or results_root
     out.mkdir(parents=True, exist_ok=True)
     rows = metric_rows(results)

@@ -81,6 +81,16 @@ def test_missing_and_failed_runs_are_named_not_averaged_away(smoke_results, tmp_
     assert "mddpg-from-reach" not in {r["arm"] for r in json.loads(out.metrics.read_text())["rows"]}
 
 
+def test_a_folder_whose_runs_all_failed_still_gets_a_report_naming_them(smoke_results, tmp_path):
+    root = tmp_path / "results"
+    shutil.copytree(smoke_results, root)
+    for done in root.glob(f"*/{DONE_FILE}"):
+        done.unlink()
+    html = build_report(root, tmp_path / "report").html.read_text(encoding="utf-8")
+    expected = len(json.loads((root / "matrix.json").read_text())["runs"])
+    assert f"{expected} of {expected} runs are missing" in html
+
+
 def test_report_cli_errors_are_one_line(tmp_path, capsys):
     assert main(["report", str(tmp_path / "nowhere")]) == 2
     err = capsys.readouterr().err.strip()
