@@ -547,8 +547,8 @@ def build_parser() -> argparse.ArgumentParser:
         "report",
         help="write report.html, report.pdf and metrics.json for a results folder",
         description="Compute the transfer metrics (jumpstart, asymptotic performance, area under the "
-        "success curve, transfer ratio, forward transfer, time to 60%% success and its reduction, "
-        "per task and per module, with 95%% bootstrap intervals over seeds; IQM and probability of "
+        "success curve, transfer ratio, forward transfer, time to 60% success and its reduction, "
+        "per task and per module, with 95% bootstrap intervals over seeds; IQM and probability of "
         "improvement across scenarios) and render them, with the learning curves, the thesis' claims "
         "and the provenance, into one self-contained HTML file and the same content as PDF.",
     )
@@ -561,12 +561,14 @@ def build_parser() -> argparse.ArgumentParser:
         help="CI gate: run (or reuse) a profile and compare its transfer metrics with a reference",
         description="Run the profile's matrix (finished runs are reused), compute its transfer metrics "
         "and compare each with the committed reference: a metric regresses when it falls below the "
-        "reference value by more than the tolerance taken from the reference's 95%% interval "
-        "(at least 0.05, or 10%% for the transfer ratio). Exits 1 on a regression or a missing run.",
+        "reference value by more than the tolerance taken from the reference's 95% interval "
+        "(at least 0.05, or 10% for the transfer ratio). Exits 1 on a regression or a missing run.",
     )
     p.add_argument("--profile", default="ci", help="matrix profile or file (default ci)")
     p.add_argument("--reference", required=True, help="reference JSON, e.g. reports/reference/gate/ci.json")
-    p.add_argument("--results", help="results folder (default results/PROFILE)")
+    p.add_argument(
+        "--results", help="results folder (default results/PROFILE, or results/PROFILE-without-transfer)"
+    )
     p.add_argument(
         "--update-reference", action="store_true",
         help="write the measured metrics as the new reference (with this command) instead of comparing",
