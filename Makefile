@@ -77,7 +77,13 @@ pretrain: install
 	for task in FetchPush-v0 FetchPickAndPlace-v0; do \
 	  $(BIN)/modbench train --agent mddpg --task modbench/$$task --epochs $(PRETRAIN_EPOCHS) --seed 0 \
 	    --set transfer=none --set save_to=$(SHIPPED) --out $(PRETRAIN)/$$task || exit 1; done
-	# the cross-simulator scenario xsim-mw-reach-to-fetch-push (issue 7) reads Meta-World's reach module
-	# from its own repository: the shipped one holds the thesis' source tasks only
-	$(BIN)/modbench train --agent mddpg --task modbench/MetaWorldReach-v0 --epochs 5 --cycles 10 --seed 0 \
-	  --set transfer=none --set save_to=reports/reference/crosssim/modules --out $(PRETRAIN)/MetaWorldReach-v0
+	$(MAKE) pretrain-metaworld
+
+# The cross-simulator scenario xsim-mw-reach-to-fetch-push (issue 7) reads Meta-World's reach module
+# from its own repository: the shipped one holds the thesis' source tasks only. Up to 20 epochs of
+# 10 cycles, stopping at 0.9 test success (ddpg_her needed 16,000-48,000 steps on reach-v3).
+.PHONY: pretrain-metaworld
+pretrain-metaworld: install
+	$(BIN)/modbench train --agent mddpg --task modbench/MetaWorldReach-v0 --epochs 20 --cycles 10 --seed 0 \
+	  --stop-at-success 0.9 --set transfer=none --set save_to=reports/reference/crosssim/modules \
+	  --out $(PRETRAIN)/MetaWorldReach-v0
