@@ -7,11 +7,12 @@ hands control to which; each module names the condition that hands control on.
 
 from __future__ import annotations
 
+import itertools
 from dataclasses import dataclass, field
 from typing import Any
 
 from modbench.errors import SpecError, UnknownNameError
-from modbench.features import FEATURES_BY_NAME, check_feature_names
+from modbench.features import CANONICAL_FEATURES, FEATURES_BY_NAME, check_feature_names
 
 #: Where a module's sub-goal comes from (functions in ``modbench.modules``).
 SUBGOAL_SOURCES: dict[str, str] = {
@@ -133,3 +134,34 @@ class TaskSpec:
 
     def successor(self, name: str) -> str | None:
         return dict(self.edges).get(name)
+
+
+# --- the arm tasks every adapter declares: reach, or reach the object then manipulate it ------------
+
+#: Every canonical feature (what a manipulation module observes).
+ALL_FEATURES: tuple[str, ...] = tuple(f.name for f in CANONICAL_FEATURES)
+#: The arm alone (what a reach task's observation holds).
+ARM_FEATURES: tuple[str, ...] = ("ee_pos", "gripper_state", "ee_velp", "gripper_vel")
+#: Reach modules observe the end-effector only: finger positions differ between tasks (blocked in
+#: Fetch Reach and Push, free in PickAndPlace) and say nothing about where the hand is, so leaving
+#: them out lets a reach module move between tasks, and simulators, unchanged.
+REACH_FEATURES: tuple[str, ...] = ("ee_pos", "ee_velp")
+
+
+def arm_task_modules(manipulate: str | None) -> tuple[tuple[str, ...], tuple[ModuleSpec, ...]]:
+    """The observed features and modules of an arm task: with ``manipulate`` None, one ``reach``
+    module to the task goal (observation: the arm); else ``reach_object`` then the ``manipulate``
+    module (its skill has the same name) moving the object to the task goal (every feature)."""
+    if manipulate is None:
+        return ARM_FEATURES, (
+            ModuleSpec("reach", "reach", REACH_FEATURES, achieved="ee_pos", subgoal="task_goal"),
+        )
+    return ALL_FEATURES, (
+        ModuleSpec("reach_object", "reach", REACH_FEATURES, achieved="ee_pos", subgoal="object_pos"),
+        ModuleSpec(manipulate, manipulate, ALL_FEATURES, achieved="object_pos", subgoal="task_goal"),
+    )
+
+
+def chain_edges(modules: tuple[ModuleSpec, ...]) -> tuple[tuple[str, str], ...]:
+    """Each module hands over to the next: the thesis' reach -> manipulate graph."""
+    return tuple((a.name, b.name) for a, b in itertools.pairwise(modules))

@@ -9,35 +9,17 @@ a Python ``float`` reward.
 
 from __future__ import annotations
 
-import itertools
 from typing import Any
 
 import gymnasium
 import numpy as np
 
-from modbench.features import CANONICAL_FEATURES
-from modbench.spec import ModuleSpec, TaskSpec
+from modbench.spec import TaskSpec, arm_task_modules, chain_edges
 from modbench.task import GoalTask, Observation
 
-_ALL = tuple(f.name for f in CANONICAL_FEATURES)
-_ARM = ("ee_pos", "gripper_state", "ee_velp", "gripper_vel")
-# Reach modules observe the end-effector only: finger positions differ between tasks (blocked in
-# Reach and Push, free in PickAndPlace) and say nothing about where the hand is, so leaving them
-# out lets a reach module move between these tasks unchanged.
-_REACH = ("ee_pos", "ee_velp")
 
-
-def _reach_object() -> ModuleSpec:
-    return ModuleSpec("reach_object", "reach", _REACH, achieved="ee_pos", subgoal="object_pos")
-
-
-def _manipulate(name: str) -> ModuleSpec:
-    return ModuleSpec(name, name, _ALL, achieved="object_pos", subgoal="task_goal")
-
-
-def _spec(
-    name: str, raw_id: str, features: tuple[str, ...], modules: tuple[ModuleSpec, ...], text: str
-) -> TaskSpec:
+def _spec(name: str, raw_id: str, manipulate: str | None, text: str) -> TaskSpec:
+    features, modules = arm_task_modules(manipulate)
     return TaskSpec(
         id=f"modbench/Fetch{name}-v0",
         simulator="gymnasium-robotics",
@@ -46,39 +28,25 @@ def _spec(
         features=features,
         distance_threshold=0.05,
         modules=modules,
-        edges=tuple((a.name, b.name) for a, b in itertools.pairwise(modules)),
+        edges=chain_edges(modules),
         description=text,
         reference_env=raw_id,
     )
 
 
 FETCH_TASKS: dict[str, TaskSpec] = {
-    "reach": _spec(
-        "Reach",
-        "FetchReach-v4",
-        _ARM,
-        (ModuleSpec("reach", "reach", _REACH, achieved="ee_pos", subgoal="task_goal"),),
-        "move the gripper to a point in 3D space",
-    ),
-    "push": _spec(
-        "Push",
-        "FetchPush-v4",
-        _ALL,
-        (_reach_object(), _manipulate("push")),
-        "push a box to a goal on the table (gripper blocked)",
-    ),
+    "reach": _spec("Reach", "FetchReach-v4", None, "move the gripper to a point in 3D space"),
+    "push": _spec("Push", "FetchPush-v4", "push", "push a box to a goal on the table (gripper blocked)"),
     "pick_and_place": _spec(
         "PickAndPlace",
         "FetchPickAndPlace-v4",
-        _ALL,
-        (_reach_object(), _manipulate("carry")),
+        "carry",
         "pick a box up and carry it to a goal, possibly in the air",
     ),
     "slide": _spec(
         "Slide",
         "FetchSlide-v4",
-        _ALL,
-        (_reach_object(), _manipulate("slide")),
+        "slide",
         "hit a puck so that it slides to a goal out of reach (gripper blocked)",
     ),
 }

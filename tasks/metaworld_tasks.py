@@ -42,7 +42,6 @@ env_name=...)`` builds) and maps it onto the canonical features and action:
 
 from __future__ import annotations
 
-import itertools
 import math
 from dataclasses import dataclass
 from typing import Any
@@ -50,8 +49,8 @@ from typing import Any
 import numpy as np
 
 from modbench.errors import SpecError
-from modbench.features import CANONICAL_FEATURES, CanonicalFrame
-from modbench.spec import ModuleSpec, TaskSpec
+from modbench.features import CanonicalFrame
+from modbench.spec import TaskSpec, arm_task_modules, chain_edges
 from modbench.task import GoalTask, Observation
 
 FRAME = CanonicalFrame(((0.0, 1.0, 0.0), (-1.0, 0.0, 0.0), (0.0, 0.0, 1.0)), (0.0, 0.65, 0.0))
@@ -60,11 +59,6 @@ FRAME = CanonicalFrame(((0.0, 1.0, 0.0), (-1.0, 0.0, 0.0), (0.0, 0.0, 1.0)), (0.
 FINGER_PER_OPENING = 0.05
 #: metres the mocap target moves per unit of action per step: Fetch's 0.05 (Meta-World's own: 0.01)
 ACTION_SCALE = 0.05
-
-_ALL = tuple(f.name for f in CANONICAL_FEATURES)
-_ARM: tuple[str, ...] = ("ee_pos", "gripper_state", "ee_velp", "gripper_vel")
-# as in Fetch: reach modules observe the end-effector only, so they move between tasks unchanged
-_REACH = ("ee_pos", "ee_velp")
 
 
 @dataclass(frozen=True)
@@ -93,17 +87,7 @@ _VARIANTS: dict[str, _Variant] = {
 
 
 def _spec(name: str, v: _Variant) -> TaskSpec:
-    if v.manipulate is None:
-        modules: tuple[ModuleSpec, ...] = (
-            ModuleSpec("reach", "reach", _REACH, achieved="ee_pos", subgoal="task_goal"),
-        )
-        features = _ARM
-    else:
-        modules = (
-            ModuleSpec("reach_object", "reach", _REACH, achieved="ee_pos", subgoal="object_pos"),
-            ModuleSpec(v.manipulate, v.manipulate, _ALL, achieved="object_pos", subgoal="task_goal"),
-        )
-        features = _ALL
+    features, modules = arm_task_modules(v.manipulate)
     return TaskSpec(
         id=f"modbench/MetaWorld{name}-v0",
         simulator="metaworld",
@@ -112,7 +96,7 @@ def _spec(name: str, v: _Variant) -> TaskSpec:
         features=features,
         distance_threshold=v.threshold,
         modules=modules,
-        edges=tuple((a.name, b.name) for a, b in itertools.pairwise(modules)),
+        edges=chain_edges(modules),
         description=f"{v.text} (Meta-World {v.env_name})",
         reference_env="Meta-World/MT1",
         reference_kwargs={"env_name": v.env_name, "max_episode_steps": v.episode_steps},

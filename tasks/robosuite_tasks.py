@@ -33,7 +33,6 @@ Episode length: 50 steps for Reach, Push and PickAndPlace, as Fetch's (the arm m
 
 from __future__ import annotations
 
-import itertools
 import math
 from dataclasses import dataclass
 from typing import Any
@@ -41,8 +40,8 @@ from typing import Any
 import gymnasium
 import numpy as np
 
-from modbench.features import CANONICAL_FEATURES, CanonicalFrame
-from modbench.spec import ModuleSpec, TaskSpec
+from modbench.features import CanonicalFrame
+from modbench.spec import TaskSpec, arm_task_modules, chain_edges
 from modbench.task import GoalTask, Observation
 
 FRAME = CanonicalFrame(((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0)), (0.0, 0.0, 0.8))
@@ -50,10 +49,6 @@ TABLE_TOP = 0.8
 OBJECT_RANGE = 0.15
 TARGET_RANGE = 0.15
 AIR_HEIGHT = 0.3
-
-_ALL = tuple(f.name for f in CANONICAL_FEATURES)
-_ARM: tuple[str, ...] = ("ee_pos", "gripper_state", "ee_velp", "gripper_vel")
-_REACH: tuple[str, ...] = ("ee_pos", "ee_velp")  # as in Fetch: reach modules see the end-effector only
 
 
 @dataclass(frozen=True)
@@ -138,17 +133,7 @@ for _scene in ("Lift", "Stack"):
 
 
 def _spec(name: str, v: _Variant) -> TaskSpec:
-    if v.manipulate is None:
-        modules: tuple[ModuleSpec, ...] = (
-            ModuleSpec("reach", "reach", _REACH, achieved="ee_pos", subgoal="task_goal"),
-        )
-        features = _ARM
-    else:
-        modules = (
-            ModuleSpec("reach_object", "reach", _REACH, achieved="ee_pos", subgoal="object_pos"),
-            ModuleSpec(v.manipulate, v.manipulate, _ALL, achieved="object_pos", subgoal="task_goal"),
-        )
-        features = _ALL
+    features, modules = arm_task_modules(v.manipulate)
     return TaskSpec(
         id=f"modbench/Robosuite{name}-v0",
         simulator="robosuite",
@@ -157,7 +142,7 @@ def _spec(name: str, v: _Variant) -> TaskSpec:
         features=features,
         distance_threshold=0.05,
         modules=modules,
-        edges=tuple((a.name, b.name) for a, b in itertools.pairwise(modules)),
+        edges=chain_edges(modules),
         description=f"{v.text} (robosuite {v.scene} scene, Panda, OSC_POSITION)",
         reference_env=f"robosuite-raw/{v.scene}-v0",
         reference_kwargs={"max_episode_steps": v.episode_steps},
