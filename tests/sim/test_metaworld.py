@@ -2,13 +2,12 @@
 
 import itertools
 
+import metaworld  # noqa: F401  (a missing install fails these tests; it does not skip them)
 import numpy as np
 import pytest
 
 from modbench.checks import check_task
 from modbench.registry import make_task, task_ids, task_spec
-
-pytest.importorskip("metaworld")
 
 #: Meta-World's own action scale (SawyerXYZEnv's default), which its scripted policies assume
 METAWORLD_ACTION_SCALE = 0.01

@@ -2,11 +2,10 @@
 
 import numpy as np
 import pytest
+import robosuite  # noqa: F401  (a missing install fails these tests; it does not skip them)
 
 from modbench.checks import check_task
 from modbench.registry import make_task, task_ids, task_spec
-
-pytest.importorskip("robosuite")
 
 ROBOSUITE = [t for t in task_ids() if task_spec(t).simulator == "robosuite"]
 
@@ -96,3 +95,53 @@ def test_perf_adapters_covers_robosuite(capsys):
           "--min-ratio", "0"])  # fmt: skip
     out = capsys.readouterr().out
     assert "robosuite-raw/Lift-v0" in out and "ratio" in out
+
+
+def _place(robosuite_env, cube, position) -> None:
+    """Teleport a free cube (upright) and recompute the simulator's derived quantities."""
+    robosuite_env.sim.data.set_joint_qpos(cube.joints[0], np.concatenate([position, [1.0, 0.0, 0.0, 0.0]]))
+    robosuite_env.sim.forward()
+
+
+@pytest.mark.parametrize(
+    ("where", "steps", "stacked"),
+    [("on top of B", 3, True), ("beside B on the table", 3, False), ("10 cm above B, falling", 1, False)],
+)
+def test_stack_success_agrees_with_robosuites_own_check(where, steps, stacked):
+    """The adapter's goal (cube A within 5 cm of B's top) and robosuite's ``Stack._check_success``
+    (A lifted, touching B, not grasped) say the same thing in the states that decide the task."""
+    env = make_task("modbench/RobosuiteStack-v0")
+    simulator = env.unwrapped._env
+    env.reset(seed=0)
+    b = simulator.sim.data.body_xpos[simulator.cubeB_body_id].copy()
+    top = float(simulator.cubeA.size[2] + simulator.cubeB.size[2])
+    offset = {"on top of B": [0, 0, top + 0.002], "beside B on the table": [0.1, 0, 0],
+              "10 cm above B, falling": [0, 0, top + 0.1]}[where]  # fmt: skip
+    _place(simulator, simulator.cubeA, b + np.array(offset))
+    for _ in range(steps):
+        *_, info = env.step(np.zeros(4, dtype=np.float32))
+    assert bool(simulator._check_success()) is stacked
+    assert bool(info["is_success"]) is stacked
+
+
+def test_pick_and_place_air_goal_implies_robosuites_lift_success():
+    """With the goal in the air (more than Lift's 4 cm margin plus the threshold above the table),
+    the adapter's success means the cube is lifted by robosuite's own ``Lift._check_success``; with
+    the cube back on the table neither reports success."""
+    env = make_task("modbench/RobosuitePickAndPlace-v0")
+    task, simulator = env.unwrapped, env.unwrapped._env
+    threshold = task.task_spec.distance_threshold
+    for seed in range(50):
+        obs, _ = env.reset(seed=seed)
+        goal = obs["desired_goal"]
+        if goal[2] - obs["achieved_goal"][2] > 0.04 + 2 * threshold:
+            break
+    else:
+        raise AssertionError("no air goal high enough in 50 seeds")
+    rest = simulator.sim.data.body_xpos[simulator.cube_body_id].copy()
+    _place(simulator, simulator.cube, rest + (goal - obs["achieved_goal"]))  # the cube at the goal
+    *_, info = env.step(np.zeros(4, dtype=np.float32))
+    assert info["is_success"] == 1.0 and simulator._check_success()
+    _place(simulator, simulator.cube, rest)
+    *_, info = env.step(np.zeros(4, dtype=np.float32))
+    assert info["is_success"] == 0.0 and not simulator._check_success()

@@ -1,11 +1,11 @@
 """The DDPG+HER learner: HER relabelling, normalizer arithmetic, the update, determinism."""
 
 import dataclasses
-import json
 
 import numpy as np
 import pytest
 import torch
+from run_state import assert_same_state
 
 from modbench.agents import Budget, make_agent
 from modbench.ddpg import DDPGConfig, DDPGLearner
@@ -212,27 +212,6 @@ def test_a_run_resumed_from_its_checkpoint_ends_with_the_same_curve(tmp_path, ag
     assert [p.epoch for p in seen] == [0, 1, 2, 3]  # restored points are reported again
     # not only the curve: every parameter, normalizer statistic, buffer entry and RNG state
     assert_same_state(checkpoint, reference)
-
-
-def final_state(checkpoint):
-    """A run's final checkpoint without its wall-clock times: arrays and metadata."""
-    from safetensors.numpy import load_file
-
-    from modbench.checkpoint import ARRAYS, META
-
-    meta = json.loads((checkpoint / META).read_text())
-    meta["counters"].pop("wall_s")
-    for point in meta["curve"]:
-        point.pop("wall_s")
-    return load_file(checkpoint / ARRAYS), meta
-
-
-def assert_same_state(a, b):
-    (arrays_a, meta_a), (arrays_b, meta_b) = final_state(a), final_state(b)
-    assert sorted(arrays_a) == sorted(arrays_b)
-    for name in arrays_a:
-        np.testing.assert_array_equal(arrays_a[name], arrays_b[name], err_msg=name)
-    assert meta_a == meta_b
 
 
 def test_same_seed_gives_the_same_final_state_and_another_seed_does_not(tmp_path):

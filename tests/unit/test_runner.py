@@ -5,6 +5,7 @@ import subprocess
 import sys
 
 import pytest
+from run_state import assert_same_state
 
 from modbench.errors import ModbenchError
 from modbench.matrix import load_matrix
@@ -165,18 +166,34 @@ def test_sigkill_part_way_then_rerun_loses_and_redoes_nothing(tmp_path):
 
 
 @pytest.mark.slow
-def test_one_run_gives_identical_curves_on_the_local_and_ray_backends(tmp_path):
-    pytest.importorskip("ray")
+def test_one_run_ends_in_the_same_state_on_the_local_and_ray_backends(tmp_path):
+    """The same run executed in this process and in a Ray worker: same curve, and the same final
+    checkpoint (every parameter, normalizer statistic, buffer entry and RNG state)."""
+    import dataclasses
+
+    import ray
+
+    from modbench.runner import _execute_on_ray, execute
+
     path = _write(
         tmp_path,
         'scenarios = ["toy-push"]\narms = ["ddpg_her-scratch"]\nseeds = [3]\n'
         "[budget]\nepochs = 2\ncycles = 2\nupdates_per_cycle = 5\ntest_episodes = 3\n",
     )
-    matrix = load_matrix(path)
-    local = run_matrix(matrix, tmp_path / "local", workers=1, backend="local")
-    ray = run_matrix(matrix, tmp_path / "ray", workers=1, backend="ray")
-    assert local.finished == ray.finished == [matrix.runs()[0].key]
-    assert _curves(tmp_path / "local") == _curves(tmp_path / "ray")
+    spec = dataclasses.replace(load_matrix(path).runs()[0], settings={"hidden": [32, 32], "batch_size": 32})
+    local = execute(spec, tmp_path / "local")
+    ray.init(num_cpus=1, include_dashboard=False, log_to_driver=False)
+    try:
+        remote = ray.get(ray.remote(num_cpus=1)(_execute_on_ray).remote(spec, tmp_path / "ray"))
+    finally:
+        ray.shutdown()
+    assert "error" not in local and "error" not in remote, (local.get("error"), remote.get("error"))
+
+    def rows(outcome):
+        return [{k: v for k, v in row.items() if k != "wall_s"} for row in outcome["rows"]]
+
+    assert rows(local) == rows(remote)
+    assert_same_state(tmp_path / "local", tmp_path / "ray")
 
 
 @pytest.mark.parametrize(

@@ -188,7 +188,6 @@ def test_a_signal_stops_the_matrix_at_once_and_a_rerun_finishes_it(
 
 
 def test_sigterm_stops_a_matrix_on_the_ray_backend_too(matrix_file, tmp_path):
-    pytest.importorskip("ray")
     results = tmp_path / "results"
     command = [sys.executable, "-m", "modbench", "run", str(matrix_file), "--results", str(results)]
     command += ["--workers", "2", "--backend", "ray"]
