@@ -60,17 +60,76 @@ def test_hard_transfer_copies_the_most_similar_module_of_another_task(toy_repo):
     assert choices["push"]["mode"] == "none"
 
 
-def test_copied_module_acts_exactly_like_the_stored_one(toy_repo):
-    from modbench.ddpg import DDPGConfig, DDPGLearner, load_learner_tensors
-    from modbench.modules import sparse_reward
+def _initialized_learners(monkeypatch, **settings):
+    """M-DDPG's module learners on ToyPush right after transfer (no training): {module: learner}."""
+    import modbench.mddpg
 
+    seen = {}
+
+    def no_training(env, eval_env, composer, controller, *args):
+        seen.update(zip([v.spec.name for v in controller.views], controller.learners, strict=True))
+        return []
+
+    monkeypatch.setattr(modbench.mddpg, "train_loop", no_training)
+    make_agent("mddpg", **SMALL_NETS, **settings).train("modbench/ToyPush-v0", TINY, seed=1)
+    return seen
+
+
+def _stored_policy_action(tensors, obs, goal, clip_obs=200.0, norm_clip=5.0, eps=0.01, max_u=1.0):
+    """The stored module's action computed from its file alone (numpy): baselines' normalizer
+    (count starting at 1), then the actor's layers (ReLU between, tanh out)."""
+
+    def normalize(x, name):
+        count = tensors[f"{name}.count"][0]
+        mean = tensors[f"{name}.sum"] / count
+        std = np.sqrt(np.maximum(eps**2, tensors[f"{name}.sumsq"] / count - mean**2))
+        return np.clip((np.clip(x, -clip_obs, clip_obs) - mean) / std, -norm_clip, norm_clip)
+
+    h = np.concatenate([normalize(obs, "obs_norm"), normalize(goal, "goal_norm")])
+    layers = sorted(
+        {int(k.split(".")[1]) for k in tensors if k.startswith("actor.") and k.endswith(".weight")}
+    )
+    for i, layer in enumerate(layers):
+        h = tensors[f"actor.{layer}.weight"].astype(np.float64) @ h + tensors[f"actor.{layer}.bias"]
+        h = np.maximum(h, 0.0) if i < len(layers) - 1 else np.tanh(h)
+    return max_u * h
+
+
+def test_copied_module_acts_exactly_like_the_stored_one(toy_repo, monkeypatch):
+    """Hard transfer's copy of ToyReach's reach module acts as the stored file says: its weights
+    and its normalizer statistics (skipping either changes the action)."""
     stored = ModuleRepository(toy_repo).load("ToyReach-v0.reach.seed0").tensors
-    a = DDPGLearner(6, 3, 4, 50, lambda x, y: sparse_reward(x, y, 0.05), DDPGConfig(**SMALL_NETS), seed=5)
-    b = DDPGLearner(6, 3, 4, 50, lambda x, y: sparse_reward(x, y, 0.05), DDPGConfig(**SMALL_NETS), seed=6)
-    for learner in (a, b):
-        load_learner_tensors(learner, stored)
-    obs, goal = np.full(6, 0.3), np.full(3, 0.5)
-    np.testing.assert_array_equal(a.policy.act(obs, goal), b.policy.act(obs, goal))
+    assert stored["obs_norm.count"][0] > 1  # the stored statistics are not the initial ones
+    learner = _initialized_learners(monkeypatch, transfer="hard", repo=str(toy_repo))["reach_object"]
+    rng = np.random.default_rng(0)
+    for _ in range(5):
+        obs, goal = rng.normal(0.3, 0.2, 6), rng.normal(0.5, 0.2, 3)
+        np.testing.assert_allclose(learner.policy.act(obs, goal), _stored_policy_action(stored, obs, goal),
+                                   rtol=1e-5, atol=1e-6)  # fmt: skip
+
+
+def test_soft_average_transfer_is_the_score_weighted_mean_of_the_stored_modules(
+    toy_repo, tmp_path, monkeypatch
+):
+    from modbench.ddpg import learner_tensors
+
+    repo = _copy_repo(toy_repo, tmp_path / "repo")
+    make_agent("mddpg", transfer="none", save_to=str(repo), **SMALL_NETS).train(
+        "modbench/ToyReach-v0", TINY, seed=1
+    )
+    learner = _initialized_learners(
+        monkeypatch, transfer="soft", soft_k=2, soft_method="average", repo=str(repo)
+    )["reach_object"]
+    repository = ModuleRepository(repo)
+    a = repository.load("ToyReach-v0.reach.seed0").tensors
+    b = repository.load("ToyReach-v0.reach.seed1").tensors
+    weight = 0.5  # the two modules describe the same task and module: equal similarity scores
+    copied = learner_tensors(learner)
+    for key in ("actor.0.weight", "critic.2.bias", "obs_norm.sum", "goal_norm.count"):
+        np.testing.assert_allclose(
+            copied[key], weight * a[key] + (1 - weight) * b[key], rtol=1e-6, err_msg=key
+        )
+    assert not np.allclose(copied["actor.0.weight"], a["actor.0.weight"])  # neither module alone
 
 
 def test_soft_transfer_averages_the_top_modules(toy_repo, tmp_path):
