@@ -15,11 +15,15 @@ FIDELITY = pathlib.Path(__file__).resolve().parents[2] / "reports" / "reference"
 
 
 def test_committed_summary_is_what_the_committed_runs_give():
+    """A check of the committed data: its summary.json is what today's summarize reads from its runs
+    (the comparison's logic is tested on hand-made runs in tests/unit/test_fidelity_summary.py)."""
     committed = json.loads((FIDELITY / "summary.json").read_text())
     assert summarize(FIDELITY) == json.loads(json.dumps(committed))
 
 
-def test_ours_is_never_significantly_below_sb3():
+def test_the_committed_results_show_ours_never_significantly_below_sb3():
+    """What the committed runs say (no code change alters them; the learner itself is checked by
+    reproducing a committed run below)."""
     summary = summarize(FIDELITY)
     reach = summary["tasks"]["modbench/FetchReach-v0"]["comparison"]
     assert reach["ours_mean_at_least_reference_at_every_budget"], reach

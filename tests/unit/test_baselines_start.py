@@ -68,6 +68,8 @@ def test_the_target_phase_starts_from_the_pretrained_parameters(name, monkeypatc
             np.testing.assert_array_equal(start[key], value, err_msg=key)
         assert any(k.startswith("obs_norm.") for k in pretrained)  # normalizers travel with the weights
     # and pre-training changed the network: the start is not a freshly initialized one
-    moved = [k for k in fresh if k.startswith(("actor.", "critic.")) and not np.array_equal(fresh[k], start[k])]
+    moved = [
+        k for k in fresh if k.startswith(("actor.", "critic.")) and not np.array_equal(fresh[k], start[k])
+    ]
     assert moved, "the target phase starts from untrained weights"
     assert not np.array_equal(fresh["obs_norm.sum"], start["obs_norm.sum"])
