@@ -48,7 +48,7 @@ from modbench.claims import Claim, thesis_claims
 from modbench.errors import ModbenchError
 from modbench.floor import FLOORS_FILE, Floor, cached_floors
 from modbench.stats import NO_INTERVAL
-from modbench.store import atomic_write_text, write_json
+from modbench.store import atomic_write_text, process_running, write_json
 
 TEMPLATE = "report.html.j2"
 _AT = f"{metrics.THRESHOLD:.0%}"
@@ -113,7 +113,8 @@ def build_report(results_root: Path, out: Path | None = None) -> Outputs:
     context = _context(results, rows, aggregate, claims, floors)
     html = _render(context)
     outputs = Outputs(out / "report.html", out / "report.pdf", out / "metrics.json")
-    staging = Path(tempfile.mkdtemp(prefix=".report-", suffix=".tmp", dir=out))
+    _remove_stale_staging(out)
+    staging = Path(tempfile.mkdtemp(prefix=f"{STAGING_PREFIX}{os.getpid()}-", suffix=".tmp", dir=out))
     try:
         staged = Outputs(*(staging / path.name for path in (outputs.html, outputs.pdf, outputs.metrics)))
         atomic_write_text(staged.html, html)
@@ -139,6 +140,19 @@ def build_report(results_root: Path, out: Path | None = None) -> Outputs:
     finally:
         shutil.rmtree(staging, ignore_errors=True)
     return outputs
+
+
+#: Temporary folder of a report being written: ``.report-PID-XXXX.tmp`` inside the output folder.
+STAGING_PREFIX = ".report-"
+
+
+def _remove_stale_staging(out: Path) -> None:
+    """Remove the temporary folders that reports killed part-way left in ``out`` (their writer's
+    PID is no longer running); those of a report being written meanwhile stay."""
+    for folder in out.glob(f"{STAGING_PREFIX}*.tmp"):
+        pid = folder.name.removeprefix(STAGING_PREFIX).split("-", 1)[0]
+        if folder.is_dir() and not folder.is_symlink() and pid.isdigit() and not process_running(int(pid)):
+            shutil.rmtree(folder, ignore_errors=True)
 
 
 def _render(context: dict[str, Any]) -> str:

@@ -28,8 +28,10 @@ from __future__ import annotations
 import io
 import logging
 import multiprocessing
+import os
 import shutil
 import signal
+import sys
 import threading
 import time
 import traceback
@@ -174,13 +176,31 @@ def _setup_worker() -> None:
     load_builtin_agents()
 
 
-def _init_worker() -> None:
+def _init_worker(driver: int) -> None:
     """Initializer of the pool's workers: SIGINT ignored (the driver alone reacts to it and
-    terminates the workers), one torch thread, the built-in tasks and agents registered."""
+    terminates the workers), ended with the driver ``driver`` (pid) even if it is killed, one
+    torch thread, the built-in tasks and agents registered."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # first: a Ctrl-C pending since spawn is dropped
     if hasattr(signal, "pthread_sigmask"):
         signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
+    _end_with_the_driver(driver)
     _setup_worker()
+
+
+def _end_with_the_driver(driver: int) -> None:
+    """Ask Linux to send this worker SIGTERM when its parent, the driver, dies (a SIGKILL of the
+    driver would otherwise leave the workers training to the end with nobody to write their runs;
+    the checkpoint of their last epoch stays). Elsewhere nothing is done."""
+    if not sys.platform.startswith("linux"):
+        return
+    import ctypes
+
+    pr_set_pdeathsig = 1
+    libc = ctypes.CDLL(None, use_errno=True)
+    if libc.prctl(pr_set_pdeathsig, signal.SIGTERM, 0, 0, 0) != 0:
+        log.debug("could not ask to end with the driver: errno %d", ctypes.get_errno())
+    if os.getppid() != driver:  # it died before the request was in place
+        os._exit(1)
 
 
 def execute(spec: RunSpec, checkpoint: Path | None = None) -> dict[str, Any]:
@@ -294,7 +314,9 @@ def _local_results(
     Once ``stop()`` is true (or the consumer stops iterating) the queued runs are cancelled and
     the workers terminated; then the runs that had finished meanwhile are still yielded."""
     context = multiprocessing.get_context("spawn")
-    pool = ProcessPoolExecutor(max_workers=workers, mp_context=context, initializer=_init_worker)
+    pool = ProcessPoolExecutor(
+        max_workers=workers, mp_context=context, initializer=_init_worker, initargs=(os.getpid(),)
+    )
     futures: dict[Future[dict[str, Any]], RunSpec] = {}
     pending: set[Future[dict[str, Any]]] = set()
     stopped = True  # until the loop ends with every run yielded

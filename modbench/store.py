@@ -290,8 +290,17 @@ def _alive_here(record: dict[str, Any] | None) -> bool:
     if record.get("host") != socket.gethostname():
         return True
     try:
-        os.kill(int(record["pid"]), 0)
-    except (KeyError, TypeError, ValueError, ProcessLookupError):
+        pid = int(record["pid"])
+    except (KeyError, TypeError, ValueError):
+        return False
+    return process_running(pid)
+
+
+def process_running(pid: int) -> bool:
+    """Whether a process with this PID runs on this machine (one of another user's counts)."""
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
         return False
     except PermissionError:
         return True

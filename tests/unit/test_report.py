@@ -3,9 +3,11 @@
 from __future__ import annotations
 
 import json
+import os
 import re
 import shutil
 import subprocess
+import sys
 
 import pytest
 
@@ -181,3 +183,19 @@ def test_a_failed_render_leaves_the_previous_report_as_it_was(smoke_results, tmp
     after = {p.name: (p.read_bytes(), p.stat().st_mtime_ns) for p in (old.html, old.pdf, old.metrics)}
     assert after == before  # the three old files, untouched
     assert sorted(p.name for p in root.iterdir()) == entries  # no temporary file or folder left
+
+
+def test_a_report_killed_part_way_leaves_nothing_behind_the_next_one(smoke_results, tmp_path):
+    """A report killed while rendering (SIGKILL: no cleanup) leaves its temporary folder; the next
+    report removes it, and leaves the folder of a report still being written by a live process."""
+    root = tmp_path / "results"
+    shutil.copytree(smoke_results, root)
+    dead = subprocess.Popen([sys.executable, "-c", "pass"])
+    dead.wait()
+    killed = root / f".report-{dead.pid}-abcd.tmp"
+    killed.mkdir()
+    (killed / "report.html").write_text("half")
+    live = root / f".report-{os.getpid()}-efgh.tmp"
+    live.mkdir()
+    build_report(root)
+    assert not killed.exists() and live.exists()

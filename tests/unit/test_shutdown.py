@@ -187,6 +187,35 @@ def test_a_signal_stops_the_matrix_at_once_and_a_rerun_finishes_it(
     assert _curves(results) == reference  # and ended with the uninterrupted curve
 
 
+def test_sigkill_of_the_driver_ends_its_workers_and_a_rerun_finishes_the_matrix(
+    matrix_file, reference, tmp_path
+):
+    """A driver killed outright (SIGKILL: no handler runs) takes its workers with it; the rerun
+    resumes from the checkpoints they left and ends with the uninterrupted curves."""
+    results = tmp_path / "results"
+    command = [sys.executable, "-m", "modbench", "run", str(matrix_file), "--results", str(results)]
+    command += ["--workers", "2"]
+    process = _start(command)
+    children: set[int] = set()
+    try:
+        _wait_until(process, lambda: len(list(results.glob(f"{CHECKPOINTS}/*/state.json"))) >= 2)
+        children = _children(process.pid)
+        assert len(children) >= 2
+        os.kill(process.pid, signal.SIGKILL)
+        process.wait(timeout=30)
+        deadline = time.monotonic() + 10
+        while any(_alive(pid) for pid in children) and time.monotonic() < deadline:
+            time.sleep(0.1)
+        assert not [pid for pid in children if _alive(pid)], "worker processes outlived the killed driver"
+    finally:
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(process.pid, signal.SIGKILL)
+        process.wait()
+    again = subprocess.run(command, capture_output=True, text=True, timeout=600)
+    assert again.returncode == 0, again.stderr
+    assert _curves(results) == reference
+
+
 def test_sigterm_stops_a_matrix_on_the_ray_backend_too(matrix_file, tmp_path):
     results = tmp_path / "results"
     command = [sys.executable, "-m", "modbench", "run", str(matrix_file), "--results", str(results)]
