@@ -126,34 +126,12 @@ def cmd_perf_adapters(args: argparse.Namespace) -> int:
 def cmd_perf_learner(args: argparse.Namespace) -> int:
     import torch
 
-    from modbench.perf import peak_memory_mb, training_throughput, update_cost
+    from modbench.perf import learner_report
 
     torch.set_num_threads(args.threads)
     print(f"torch threads: {args.threads}; timings side by side, alternating chunks", flush=True)
-    ms = update_cost(calls=args.calls)
-    ours, bare = ms["modbench learner.update"], ms["bare PyTorch update"]
-    print("per update (3x256 actor+critic, batch 256, FetchPush shapes):")
-    print(f"  modbench learner.update (HER sampling + normalization + update)  {ours:7.2f} ms")
-    print(f"  bare PyTorch update of the same networks and batch (floor)        {bare:7.2f} ms")
-    update_ok = ours / bare <= 1.05
-    print(
-        f"  ratio learner / floor = {ours / bare:.3f}  ({'ok' if update_ok else 'FAIL'}: <= 1.05)", flush=True
-    )
-    steps = training_throughput(args.task, cycles=args.cycles, rounds=args.rounds)
-    loop_ratio = steps["ddpg_her"] / steps["sb3_ddpg_her"]
-    print(
-        f"training loop on {args.task} ({args.cycles} cycles x 100 steps + 40 updates, {args.rounds} rounds):"
-    )
-    print(f"  modbench ddpg_her   {steps['ddpg_her']:7.1f} env steps/s")
-    print(f"  SB3 DDPG + HER      {steps['sb3_ddpg_her']:7.1f} env steps/s")
-    loop_ok = loop_ratio >= 1.25
-    print(f"  ratio modbench / SB3 = {loop_ratio:.2f}  ({'ok' if loop_ok else 'FAIL'}: >= 1.25)", flush=True)
-    memory = peak_memory_mb(args.task)
-    print(
-        f"memory, ddpg_her with a 1e6-transition buffer: peak RSS {memory['peak_rss_mb']:.0f} MB after "
-        f"{2 * 100} episodes; the buffer's arrays hold {memory['buffer_allocated_mb']:.0f} MB when full"
-    )
-    return 0 if update_ok and loop_ok else 1
+    passed = learner_report(args.task, args.calls, args.cycles, args.rounds, args.breakdown_cycles)
+    return 0 if passed else 1
 
 
 def cmd_fidelity(args: argparse.Namespace) -> int:
@@ -719,12 +697,17 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--min-ratio", type=float, default=0.95, help="fail below this adapter/raw ratio")
     p.set_defaults(func=cmd_perf_adapters)
     p = perf_sub.add_parser(
-        "learner", help="learner update vs the bare-PyTorch floor; training loop vs SB3; memory"
+        "learner",
+        help="learner update vs its arithmetic floor; a thesis epoch per phase; training loop vs SB3; memory",
     )
     p.add_argument("--task", default="modbench/FetchPush-v0", help="task of the training-loop comparison")
     p.add_argument("--calls", type=_positive, default=400, help="updates timed per candidate (default 400)")
     p.add_argument("--cycles", type=_positive, default=5, help="cycles per training-loop round (default 5)")
     p.add_argument("--rounds", type=_positive, default=2, help="alternating rounds per agent (default 2)")
+    p.add_argument(
+        "--breakdown-cycles", type=_positive, default=5,
+        help="cycles the per-phase breakdown is measured over, then scaled to a thesis epoch (default 5)",
+    )  # fmt: skip
     p.add_argument("--threads", type=_positive, default=1, help="torch threads (default 1)")
     p.set_defaults(func=cmd_perf_learner)
     p = perf_sub.add_parser("runner", help="wall time of a profile with 1 and with N local workers")
