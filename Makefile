@@ -21,8 +21,8 @@ test-fast: install
 	$(BIN)/python -m pytest -m "not sim and not slow"
 
 check: install
-	$(BIN)/ruff check modbench tasks baselines tests
-	$(BIN)/ruff format --check modbench tasks baselines tests
+	$(BIN)/ruff check modbench tasks baselines tests tools
+	$(BIN)/ruff format --check modbench tasks baselines tests tools
 	$(BIN)/mypy
 
 # The matrix of the profile (default: thesis Scenarios 1 and 2) into results/$(PROFILE); finished

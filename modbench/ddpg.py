@@ -73,7 +73,7 @@ def mlp(sizes: list[int], out_activation: nn.Module | None = None) -> nn.Sequent
         nn.init.zeros_(linear.bias)
         layers.append(linear)
         if i < len(sizes) - 2:
-            layers.append(nn.ReLU())
+            layers.append(nn.ReLU(inplace=True))  # on the layer's own output: the same values, no copy
     if out_activation is not None:
         layers.append(out_activation)
     return nn.Sequential(*layers)
@@ -216,8 +216,9 @@ class DDPGLearner:
         """Polyak averaging: ``target <- polyak * target + (1 - polyak) * main``."""
         polyak = self.config.polyak
         for net, target in ((self.policy.actor, self.target_actor), (self.critic, self.target_critic)):
-            for p, tp in zip(net.parameters(), target.parameters(), strict=True):
-                tp.mul_(polyak).add_(p, alpha=1.0 - polyak)
+            targets, sources = list(target.parameters()), list(net.parameters())
+            torch._foreach_mul_(targets, polyak)  # the same elementwise arithmetic, one call per net
+            torch._foreach_add_(targets, sources, alpha=1.0 - polyak)
 
 
 # --- module weights (what a repository stores and a new module starts from) --------------------
