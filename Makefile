@@ -46,7 +46,7 @@ regress-reference: install
 clean:
 	rm -rf $(VENV) build dist *.egg-info .pytest_cache .mypy_cache .ruff_cache
 
-# --- fidelity of the DDPG+HER learner (issue 3); results committed under reports/reference/fidelity
+# --- fidelity of the DDPG+HER learner; results committed under reports/reference/fidelity
 FIDELITY := reports/reference/fidelity
 .PHONY: fidelity-reach fidelity-push fidelity-summary
 fidelity-reach: install
@@ -66,7 +66,7 @@ fidelity-push: install
 fidelity-summary: install
 	$(BIN)/modbench fidelity $(FIDELITY)
 
-# --- the shipped module repository (issue 4): M-DDPG from scratch on the thesis' source tasks
+# --- the shipped module repository: M-DDPG from scratch on the thesis' source tasks
 SHIPPED := modbench/shipped_modules
 PRETRAIN := reports/reference/pretrain
 PRETRAIN_EPOCHS ?= 3
@@ -82,7 +82,7 @@ pretrain: install
 	    --set transfer=none --set save_to=$(SHIPPED) --out $(PRETRAIN)/$$task || exit 1; done
 	$(MAKE) pretrain-metaworld
 
-# The cross-simulator scenario xsim-mw-reach-to-fetch-push (issue 7) reads Meta-World's reach module
+# The cross-simulator scenario xsim-mw-reach-to-fetch-push reads Meta-World's reach module
 # from its own repository: the shipped one holds the thesis' source tasks only. Up to 20 epochs of
 # 10 cycles, stopping at 0.9 test success (ddpg_her needed 16,000-48,000 steps on reach-v3).
 .PHONY: pretrain-metaworld

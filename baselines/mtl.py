@@ -8,7 +8,7 @@ id: the target reuses that source's slot). The networks are conditioned on the s
 - ``mtl_onehot``: the slot's one-hot is appended to the normalized input of actor and critic;
 - ``mtl_multihead``: a shared trunk (every hidden layer) with one output layer per slot.
 
-Pre-training (the issue's reading): the sources are trained jointly, each cycle collecting
+Pre-training (the default reading): the sources are trained jointly, each cycle collecting
 ``episodes_per_cycle`` episodes on every source, then ``updates_per_cycle`` updates, each on one
 batch holding ``batch_size`` HER samples of every source (the sum of the tasks' losses). The
 target is then trained at the matrix budget in its slot. With ``joint=true`` (the other reading:

@@ -1,4 +1,4 @@
-"""Summary of the learner-fidelity runs (issue 3): modbench ``ddpg_her`` against SB3 DDPG+HER.
+"""Summary of the learner-fidelity runs: modbench ``ddpg_her`` against SB3 DDPG+HER.
 
 Reads every run directory (config.json + curve.csv) under a folder, groups runs by task and
 agent, and compares agents at equal env-step budgets with means and 95% bootstrap confidence

@@ -1,4 +1,4 @@
-"""The committed learner-fidelity results (reports/reference/fidelity, issue 3) and a fresh rerun."""
+"""The committed learner-fidelity results (reports/reference/fidelity) and a fresh rerun."""
 
 import json
 import pathlib

@@ -1,4 +1,4 @@
-"""The shipped module repository and the thesis' jumpstart on Fetch (issue 4)."""
+"""The shipped module repository and the thesis' jumpstart on Fetch."""
 
 import subprocess
 import sys

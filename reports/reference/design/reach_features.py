@@ -1,4 +1,4 @@
-"""Which features should a reach module observe? A measurement (issue 4), run with:
+"""Which features should a reach module observe? A measurement, run with:
 
     .venv/bin/python reports/reference/design/reach_features.py > reports/reference/design/reach_features.txt
 

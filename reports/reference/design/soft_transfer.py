@@ -1,4 +1,4 @@
-"""Soft copy: parameter averaging or distillation? A measurement (issue 4), run with:
+"""Soft copy: parameter averaging or distillation? A measurement, run with:
 
     .venv/bin/python reports/reference/design/soft_transfer.py > reports/reference/design/soft_transfer.txt
 
