@@ -11,7 +11,7 @@ import sys
 import warnings
 from collections.abc import Sequence
 from pathlib import Path
-from typing import TYPE_CHECKING, NoReturn
+from typing import TYPE_CHECKING, Any, NoReturn
 
 import numpy as np
 
@@ -20,7 +20,7 @@ from modbench.registry import task_spec
 
 if TYPE_CHECKING:
     from modbench.agents import Budget, EvalPoint
-    from modbench.matrix import Matrix
+    from modbench.matrix import Matrix, RunSpec
     from modbench.repository import ModuleRepository
     from modbench.runner import MatrixReport
     from modbench.spec import ModuleSpec
@@ -282,24 +282,31 @@ def _budget(args: argparse.Namespace) -> Budget:
     )  # fmt: skip
 
 
-def _train_with_bar(
-    agent: str, settings: dict[str, object], task: str, budget: Budget, seed: int, out: Path
-) -> list[EvalPoint]:
+def train_spec(agent: str, settings: dict[str, Any], task: str, budget: Budget, seed: int) -> RunSpec:
+    """The one-run matrix of ``modbench train``: scenario the task's name, arm the agent."""
+    from modbench.matrix import RunSpec
+
+    return RunSpec(task.split("/")[-1], agent, agent, task, seed, budget, settings)
+
+
+def _train_with_bar(spec: RunSpec, out: Path) -> list[dict[str, Any]]:
+    """``runner.run_one`` with a progress bar of its epochs; returns the curve rows."""
     import torch
     from tqdm import tqdm
 
-    from modbench.run import train_run
+    from modbench.runner import run_one
 
     bars: list[tqdm] = []  # opened at the first evaluation: set-up errors print one clean line
 
     def on_epoch(point: EvalPoint) -> None:
         if not bars:
-            bars.append(tqdm(total=budget.epochs + 1, desc=f"{agent} {task} seed {seed}", unit="epoch"))
+            description = f"{spec.agent} {spec.task} seed {spec.seed}"
+            bars.append(tqdm(total=spec.budget.epochs + 1, desc=description, unit="epoch"))
         bars[0].set_postfix(epoch=point.epoch, success=f"{point.success_rate:.2f}", steps=point.env_steps)
         bars[0].update()
 
     try:
-        return train_run(agent, settings, task, budget, seed, out, on_epoch, threads=torch.get_num_threads())
+        return run_one(spec, out, on_epoch, threads=torch.get_num_threads())
     finally:
         for bar in bars:
             bar.close()
@@ -309,12 +316,12 @@ def cmd_train(args: argparse.Namespace) -> int:
     import torch
 
     torch.set_num_threads(args.threads)
-    spec = task_spec(args.task)
+    task = task_spec(args.task).id
     settings = {"device": args.device, **_parse_settings(args.set)}
-    out = Path(args.out or f"results/train/{args.agent}-{spec.id.replace('/', '_')}-seed{args.seed}")
-    curve = _train_with_bar(args.agent, settings, spec.id, _budget(args), args.seed, out)
-    last = curve[-1]
-    print(f"{out}: epoch {last.epoch}, test success {last.success_rate:.2f}, {last.wall_s:.0f} s")
+    spec = train_spec(args.agent, settings, task, _budget(args), args.seed)
+    out = Path(args.out or f"results/train/{args.agent}-{task.replace('/', '_')}-seed{args.seed}")
+    last = _train_with_bar(spec, out)[-1]
+    print(f"{out}: epoch {last['epoch']}, test success {last['success_rate']:.2f}, {last['wall_s']:.0f} s")
     return 0
 
 
@@ -445,6 +452,7 @@ def cmd_regress(args: argparse.Namespace) -> int:
 def cmd_scenario(args: argparse.Namespace) -> int:
     import torch
 
+    from modbench import matrix
     from modbench.scenarios import get_scenario
     from modbench.stats import first_crossing
 
@@ -458,17 +466,16 @@ def cmd_scenario(args: argparse.Namespace) -> int:
         if args.repo and arm.agent == "mddpg":
             settings["repo"] = args.repo
         for seed in args.seeds:
-            curve = _train_with_bar(
-                arm.agent, settings, scenario.target, budget, seed, root / f"{arm.name}-seed{seed}"
-            )
-            first = curve[0].module_success
-            for module in first:
-                epochs = np.array([p.epoch for p in curve])
-                success = np.array([p.module_success[module] for p in curve])
+            spec = matrix.RunSpec(scenario.name, arm.name, arm.agent, scenario.target, seed, budget, settings)
+            curve = _train_with_bar(spec, root / f"{arm.name}-seed{seed}")
+            modules = [c.removeprefix("success/") for c in curve[0] if c.startswith("success/")]
+            for module in modules:
+                epochs = np.array([row["epoch"] for row in curve])
+                success = np.array([row[f"success/{module}"] for row in curve])
                 reached = first_crossing(epochs, success, 0.9)
                 rows.append(
-                    (arm.name, str(seed), module, f"{first[module]:.2f}", f"{success[-1]:.2f}",
-                     str(int(reached)) if reached is not None else f"> {curve[-1].epoch}")
+                    (arm.name, str(seed), module, f"{success[0]:.2f}", f"{success[-1]:.2f}",
+                     str(int(reached)) if reached is not None else f"> {int(epochs[-1])}")
                 )  # fmt: skip
     print(f"{scenario.name}: {scenario.description} (target {scenario.target}; runs in {root})")
     _table(("arm", "seed", "module", "epoch-0 success", "last success", "epochs to 0.9"), rows)
@@ -722,9 +729,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     args.argv = list(sys.argv[1:] if argv is None else argv)  # recorded next to what a command writes
-    logging.basicConfig(
-        level=logging.INFO if args.verbose else logging.WARNING, format="%(levelname)s %(name)s: %(message)s"
-    )
+    level = logging.INFO if args.verbose else logging.WARNING
+    logging.basicConfig(level=level, format="%(levelname)s %(name)s: %(message)s")
+    for handler in logging.getLogger().handlers:  # a run's own log (log.txt) may ask for more
+        handler.setLevel(level)
     _quiet_simulators()
     from modbench.registry import load_builtin_agents, load_builtin_tasks
 

@@ -216,7 +216,8 @@ class DDPGLearner:
         """Polyak averaging: ``target <- polyak * target + (1 - polyak) * main``."""
         polyak = self.config.polyak
         for net, target in ((self.policy.actor, self.target_actor), (self.critic, self.target_critic)):
-            targets, sources = list(target.parameters()), list(net.parameters())
+            targets: list[torch.Tensor] = list(target.parameters())
+            sources: list[torch.Tensor] = list(net.parameters())
             torch._foreach_mul_(targets, polyak)  # the same elementwise arithmetic, one call per net
             torch._foreach_add_(targets, sources, alpha=1.0 - polyak)
 

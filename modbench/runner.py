@@ -25,7 +25,9 @@ Ray worker processes keep Ray's own signal handling. Signal handlers are install
 
 from __future__ import annotations
 
+import contextlib
 import io
+import json
 import logging
 import multiprocessing
 import os
@@ -42,11 +44,16 @@ from dataclasses import dataclass, field
 from multiprocessing.connection import wait as wait_for_sentinels
 from pathlib import Path
 from types import FrameType
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from modbench.errors import ModbenchError
 from modbench.matrix import Matrix, RunSpec
 from modbench.store import (
+    CONFIG_FILE,
+    CORRUPT_DIR,
+    ERROR_FILE,
+    LOCK_FILE,
+    LOG_FILE,
     MATRIX_FILE,
     CorruptRunError,
     finished_curve,
@@ -58,6 +65,9 @@ from modbench.store import (
     write_finished_run,
     write_json,
 )
+
+if TYPE_CHECKING:
+    from modbench.agents import OnEpoch
 
 log = logging.getLogger(__name__)
 #: Scratch folder of in-progress runs' checkpoints, inside the results folder.
@@ -206,14 +216,28 @@ def _end_with_the_driver(driver: int) -> None:
 def execute(spec: RunSpec, checkpoint: Path | None = None) -> dict[str, Any]:
     """Train one run (in a worker), resuming from ``checkpoint`` if one is there; returns what
     the driver writes, or the error."""
+    log_text = io.StringIO()
+    try:
+        return _train(spec, checkpoint, log_text)
+    except Exception as error:  # noqa: BLE001 - a failed run is recorded, the matrix goes on
+        return {
+            "error": f"{type(error).__name__}: {error}\n\n{traceback.format_exc()}",
+            "log": log_text.getvalue(),
+        }
+
+
+def _train(
+    spec: RunSpec, checkpoint: Path | None, log_text: io.StringIO, on_epoch: OnEpoch | None = None
+) -> dict[str, Any]:
+    """Train ``spec`` (its log into ``log_text``); what the driver writes of a finished run."""
     from modbench.agents import make_agent
     from modbench.checkpoint import checkpoint_epoch
     from modbench.provenance import provenance
 
-    log_text = io.StringIO()
     handler = logging.StreamHandler(log_text)
     handler.setFormatter(logging.Formatter("%(asctime)s %(levelname)s %(name)s: %(message)s"))
     root = logging.getLogger()
+    level = root.level
     root.addHandler(handler)
     root.setLevel(logging.INFO)
     logging.captureWarnings(True)
@@ -221,7 +245,7 @@ def execute(spec: RunSpec, checkpoint: Path | None = None) -> dict[str, Any]:
         log.info("run %s: agent %s on %s, seed %d", spec.key, spec.agent, spec.task, spec.seed)
         agent = make_agent(spec.agent, **spec.settings)
         resumed = checkpoint_epoch(checkpoint) if checkpoint is not None else None
-        curve = agent.train(spec.task, spec.budget, spec.seed, checkpoint=checkpoint)
+        curve = agent.train(spec.task, spec.budget, spec.seed, on_epoch=on_epoch, checkpoint=checkpoint)
         log.info("finished: %d evaluations, last test success %.2f", len(curve), curve[-1].success_rate)
         return {
             "log": log_text.getvalue(),
@@ -231,13 +255,81 @@ def execute(spec: RunSpec, checkpoint: Path | None = None) -> dict[str, Any]:
             "resolved_settings": agent.settings(),
             "provenance": provenance(),
         }
-    except Exception as error:  # noqa: BLE001 - a failed run is recorded, the matrix goes on
-        return {
-            "error": f"{type(error).__name__}: {error}\n\n{traceback.format_exc()}",
-            "log": log_text.getvalue(),
-        }
     finally:
         root.removeHandler(handler)
+        root.setLevel(level)
+
+
+#: Inside a single run's folder (``run_one``): its checkpoint while it trains.
+RUN_CHECKPOINT = ".checkpoint"
+
+
+def run_one(
+    spec: RunSpec, run_dir: Path, on_epoch: OnEpoch | None = None, **config: Any
+) -> list[dict[str, Any]]:
+    """Train one run into ``run_dir`` (``modbench train``) as the runner writes a matrix's runs:
+    ``DONE`` last, ``log.txt``, the folder locked while it trains and a checkpoint after every epoch
+    (``run_dir/.checkpoint``), so that the same command after a kill resumes with the same curve.
+    ``config`` is recorded beside the run's own (the torch threads, say). Returns the curve rows.
+
+    A finished run of the same configuration is not trained again; a folder holding anything else
+    (another run, other files) is refused with ``ModbenchError``, as is a setting the agent refuses
+    (nothing is written then). A run that crashes leaves ``error.txt`` and raises."""
+    if run_dir.exists() and not run_dir.is_dir():
+        raise ModbenchError(f"{run_dir}: exists and is not a folder; pass another --out")
+    expected = json.loads(json.dumps({**spec.config(), **config}))
+    created = not run_dir.exists()
+    try:
+        return _run_one_locked(spec, run_dir, on_epoch, expected)
+    except ModbenchError:
+        if created:  # refused before anything was written: no folder left behind
+            with contextlib.suppress(OSError):
+                run_dir.rmdir()
+        raise
+
+
+def _run_one_locked(
+    spec: RunSpec, run_dir: Path, on_epoch: OnEpoch | None, expected: dict[str, Any]
+) -> list[dict[str, Any]]:
+    from modbench.checkpoint import checkpoint_problem  # torch-heavy: imported when a run trains
+
+    with locked_results(run_dir):
+        if is_finished(run_dir):
+            recorded = read_json(run_dir / CONFIG_FILE) or {}
+            if {k: recorded.get(k) for k in expected} != expected:
+                raise ModbenchError(
+                    f"{run_dir}: holds a finished run of another configuration; pass another --out, "
+                    "or remove it yourself"
+                )
+            return finished_curve(run_dir)
+        ours = {LOCK_FILE, RUN_CHECKPOINT, CORRUPT_DIR, ERROR_FILE, CONFIG_FILE, LOG_FILE}
+        others = sorted(p.name for p in run_dir.iterdir() if p.name not in ours)
+        if others:
+            raise ModbenchError(
+                f"{run_dir}: already holds {others} (an earlier run's files?); pass another --out, "
+                "or remove it yourself"
+            )
+        checkpoint = run_dir / RUN_CHECKPOINT
+        problem = checkpoint_problem(checkpoint)
+        if problem is not None:
+            aside = move_aside(checkpoint, run_dir)
+            log.warning("%s; moved to %s: the run starts again from epoch 0", problem, aside)
+        log_text = io.StringIO()
+        try:
+            result = _train(spec, checkpoint, log_text, on_epoch)
+        except ModbenchError:
+            raise
+        except Exception as error:
+            error_text = f"{type(error).__name__}: {error}\n\n{traceback.format_exc()}"
+            write_failed_run(run_dir, expected, error_text, log_text.getvalue())
+            raise
+        recorded = {**expected, "resolved_settings": result["resolved_settings"],
+                    "resumed_from_epoch": result["resumed_from_epoch"]}  # fmt: skip
+        write_finished_run(
+            run_dir, recorded, result["provenance"], result["rows"], result["run_info"], result["log"]
+        )
+        shutil.rmtree(checkpoint, ignore_errors=True)
+        return list(result["rows"])
 
 
 def pending_runs(matrix: Matrix, results: Path, report: MatrixReport) -> list[RunSpec]:

@@ -63,11 +63,21 @@ def test_train_writes_config_provenance_and_curve(tmp_path):
     )  # fmt: skip
     assert result.returncode == 0, result.stderr
     config = json.loads((out / "config.json").read_text())
-    assert config["seed"] == 3 and config["settings"]["hidden"] == [16, 16]
+    assert config["seed"] == 3 and config["settings"]["hidden"] == [16, 16]  # as asked
+    assert config["resolved_settings"]["batch_size"] == 256 and config["threads"] == 1  # as it ran
+    assert (config["scenario"], config["arm"], config["agent"]) == ("ToyReach-v0", "ddpg_her", "ddpg_her")
     assert json.loads((out / "provenance.json").read_text())["packages"]["torch"].startswith("2.13.0")
     lines = (out / "curve.csv").read_text().splitlines()
     assert lines[0].startswith("epoch,env_steps,updates,wall_s,success_rate,mean_return,success/reach")
     assert len(lines) == 3  # header, epoch 0 (before training), epoch 1
+    # one run format: DONE last, the log, no checkpoint left; the report reads the folder above it
+    assert (out / "DONE").exists() and "finished: 2 evaluations" in (out / "log.txt").read_text()
+    assert not (out / ".checkpoint").exists() and not (out / ".lock").exists()
+    again = _run(*result.args[3:])
+    assert again.returncode == 0 and "test success" in again.stdout  # finished: nothing is trained
+    assert (out / "curve.csv").read_text().splitlines() == lines
+    other = _run(*[a if a != "3" else "4" for a in result.args[3:]])  # another seed, the same --out
+    assert other.returncode == 2 and "holds a finished run of another configuration" in other.stderr
 
 
 @pytest.mark.parametrize(

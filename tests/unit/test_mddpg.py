@@ -8,8 +8,9 @@ import pytest
 
 from modbench.agents import Budget, make_agent
 from modbench.errors import ModbenchError
+from modbench.matrix import RunSpec
 from modbench.repository import ModuleRepository, RepositoryError
-from modbench.run import train_run
+from modbench.runner import run_one
 
 TINY = Budget(epochs=1, cycles=1, updates_per_cycle=2, test_episodes=2)
 SMALL_NETS = {"hidden": (16, 16), "batch_size": 16}
@@ -178,7 +179,10 @@ def test_tampered_weights_are_refused_and_nothing_is_touched(toy_repo, tmp_path)
     before = _snapshot(repo)
     settings = {"transfer": "hard", "repo": str(repo), **SMALL_NETS}
     with pytest.raises(RepositoryError, match=f"{weights}: sha256 .* does not match"):
-        train_run("mddpg", settings, "modbench/ToyPush-v0", TINY, 0, tmp_path / "run")
+        run_one(
+            RunSpec("ToyPush-v0", "mddpg", "mddpg", "modbench/ToyPush-v0", 0, TINY, settings),
+            tmp_path / "run",
+        )
     assert _snapshot(repo) == before
     assert not (tmp_path / "run").exists()
 

@@ -220,8 +220,45 @@ def test_train_refuses_an_out_folder_that_already_holds_something(tmp_path):
          "--epochs", "1", "--cycles", "1", "--out", str(out)],
         capture_output=True, text=True, timeout=120,
     )  # fmt: skip
-    assert result.returncode == 2 and "already exists and is not an empty folder" in result.stderr
+    assert result.returncode == 2 and "already holds ['run_info.json']" in result.stderr
     assert [p.name for p in out.iterdir()] == ["run_info.json"]
+
+
+TRAIN = ["train", "--agent", "ddpg_her", "--task", "modbench/ToyReach-v0", "--epochs", "4", "--cycles", "2",
+         "--updates-per-cycle", "5", "--test-episodes", "2", "--set", "hidden=[16, 16]"]  # fmt: skip
+
+
+def _train_curve(out):
+    rows = load_results(out.parent).drop(columns=["wall_s"]).to_dict("records")
+    return [row for row in rows if row["run"] == out.name]
+
+
+@pytest.mark.slow
+def test_a_train_run_killed_part_way_resumes_with_the_same_curve(tmp_path):
+    """``modbench train`` writes runs as the runner does: SIGKILL after an epoch, the same command
+    resumes from the run's checkpoint and ends with the uninterrupted curve."""
+    import signal
+    import time
+
+    reference = tmp_path / "reference" / "run"
+    subprocess.run(
+        [sys.executable, "-m", "modbench", *TRAIN, "--out", str(reference)], check=True, timeout=300
+    )
+    out = tmp_path / "killed" / "run"
+    command = [sys.executable, "-m", "modbench", *TRAIN, "--out", str(out)]
+    process = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    checkpoint = out / ".checkpoint" / "state.json"
+    deadline = time.monotonic() + 300
+    while not checkpoint.exists() and process.poll() is None and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert process.poll() is None, "the run ended before it could be killed"
+    process.send_signal(signal.SIGKILL)
+    process.wait()
+    assert not (out / DONE_FILE).exists()
+    again = subprocess.run(command, capture_output=True, text=True, timeout=300)
+    assert again.returncode == 0, again.stderr
+    assert json.loads((out / "config.json").read_text())["resumed_from_epoch"] is not None
+    assert _train_curve(out) == _train_curve(reference)
 
 
 def test_run_matrix_restores_the_signal_handlers_and_runs_off_the_main_thread(tmp_path):
