@@ -1,0 +1,76 @@
+"""Rewrite run directories that ``modbench train`` and ``modbench scenario`` wrote before they
+went through the runner (config.json, provenance.json, curve.csv, run_info.json; no DONE) into the
+runner's format, so that ``modbench report`` and the store read them like any other run:
+
+- config.json gains ``scenario`` (the task's name, as ``modbench train`` names it now), ``arm``
+  (the folder's name without its ``-seedN``, else the agent), ``resolved_settings`` (the settings
+  the old writer recorded, which were the resolved ones), ``resumed_from_epoch`` (null) and
+  ``migrated`` (what was done); ``settings`` keeps what it held (the requested settings were not
+  recorded then);
+- log.txt says that no log was kept; DONE is written last.
+
+Curves, provenance and run info are not touched. A folder that already has DONE is left alone.
+
+    python tools/migrate_train_runs.py reports/reference
+"""
+
+from __future__ import annotations
+
+import argparse
+import re
+from pathlib import Path
+
+from modbench.store import (
+    CONFIG_FILE,
+    CURVE_FILE,
+    DONE_FILE,
+    LOG_FILE,
+    atomic_write_text,
+    finished_curve,
+    read_json,
+    write_json,
+)
+
+MIGRATED = (
+    "written by modbench train/scenario before they used the runner's writer; "
+    "migrated by tools/migrate_train_runs.py"
+)
+
+
+def migrate(run_dir: Path) -> bool:
+    """Migrate one run directory; False if it is not an old-format run (or already migrated)."""
+    config = read_json(run_dir / CONFIG_FILE)
+    if (run_dir / DONE_FILE).exists() or not (run_dir / CURVE_FILE).exists() or not isinstance(config, dict):
+        return False
+    arm = re.sub(r"-seed\d+$", "", run_dir.name)
+    config = {
+        "scenario": str(config["task"]).split("/")[-1],
+        "arm": arm if arm != run_dir.name else config["agent"],
+        **config,
+        "resolved_settings": config.get("settings", {}),
+        "resumed_from_epoch": None,
+        "migrated": MIGRATED,
+    }
+    write_json(run_dir / CONFIG_FILE, config)
+    atomic_write_text(run_dir / LOG_FILE, "no log was kept by the writer of this run\n")
+    atomic_write_text(run_dir / DONE_FILE, "done\n")
+    finished_curve(run_dir)  # the store reads it as a finished run
+    return True
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    parser.add_argument(
+        "folders", nargs="+", type=Path, help="folders searched for old-format run directories"
+    )
+    args = parser.parse_args()
+    for folder in args.folders:
+        for config in sorted(folder.rglob(CONFIG_FILE)):
+            if migrate(config.parent):
+                print(f"migrated {config.parent}")
+
+
+if __name__ == "__main__":
+    main()
