@@ -32,7 +32,7 @@ import numpy as np
 from modbench.agents import Budget, EvalPoint, OnEpoch
 from modbench.ddpg import DDPGConfig, DDPGLearner
 from modbench.errors import ModbenchError
-from modbench.features import CANONICAL_FEATURES, FeatureLayout
+from modbench.features import ACTION_DIM, CANONICAL_FEATURES, FeatureLayout
 from modbench.modules import Composer
 from modbench.registry import make_task, task_spec
 from modbench.replay import Segment
@@ -41,7 +41,6 @@ from modbench.training import Episode, evaluate, run_episode, train_loop
 
 CANONICAL = FeatureLayout(tuple(f.name for f in CANONICAL_FEATURES))
 CANONICAL_DIM = CANONICAL.size  # 25
-ACTION_DIM = 4
 GOAL_DIM = 3
 
 

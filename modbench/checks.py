@@ -124,7 +124,7 @@ def check_canonical_spaces(env: gymnasium.Env, spec: TaskSpec, seed: int) -> str
         )
     if shapes["achieved_goal"] != (3,) or shapes["desired_goal"] != (3,):
         raise CheckFailed(f"goals must have shape (3,), got {shapes}")
-    return f"action Box(-1, 1, (4,)); observation ({size},) = {'+'.join(spec.features)}"
+    return f"action Box(-1, 1, ({ACTION_DIM},)); observation ({size},) = {'+'.join(spec.features)}"
 
 
 def check_seeding(env: gymnasium.Env, spec: TaskSpec, seed: int) -> str:

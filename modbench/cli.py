@@ -274,12 +274,7 @@ def _parse_settings(pairs: list[str]) -> dict[str, object]:
 def _budget(args: argparse.Namespace) -> Budget:
     from modbench.agents import Budget
 
-    return Budget(
-        epochs=args.epochs, cycles=args.cycles, rollouts_per_cycle=args.rollouts_per_cycle,
-        updates_per_cycle=args.updates_per_cycle, test_episodes=args.test_episodes,
-        workers_equivalent=args.workers_equivalent, stop_at_success=args.stop_at_success,
-        stop_window=args.stop_window,
-    )  # fmt: skip
+    return Budget(**_budget_fields(args))
 
 
 def train_spec(agent: str, settings: dict[str, Any], task: str, budget: Budget, seed: int) -> RunSpec:
@@ -380,11 +375,47 @@ def _run_with_progress(matrix: Matrix, results: Path, args: argparse.Namespace) 
 
 
 def cmd_run(args: argparse.Namespace) -> int:
-    from modbench.matrix import load_matrix
+    from modbench.matrix import load_matrix, scenario_matrix
 
-    matrix = load_matrix(args.matrix)
-    report = _run_with_progress(matrix, Path(args.results or f"results/{matrix.name}"), args)
+    budget = _budget_fields(args)
+    if (args.matrix is None) == (args.scenario is None):
+        raise ModbenchError("run: name a matrix (file or profile) or --scenario NAME, not both or neither")
+    if args.matrix is not None and (budget or args.seeds != [0]):
+        raise ModbenchError(
+            f"run: budget flags and --seeds go with --scenario; {args.matrix} has its own [budget] and seeds"
+        )
+    matrix = (
+        load_matrix(args.matrix)
+        if args.scenario is None
+        else scenario_matrix(args.scenario, args.seeds, budget)
+    )
+    results = Path(args.results or f"results/{matrix.name}")
+    report = _run_with_progress(matrix, results, args)
+    if args.scenario is not None:
+        _print_jumpstart(results)
     return 1 if report.failed else 0
+
+
+def _print_jumpstart(results_root: Path) -> None:
+    """Each arm's task and module success at epoch 0 (the jumpstart) and at its last evaluation,
+    means over the finished seeds."""
+    from modbench.analysis import load_result_set
+
+    results = load_result_set(results_root)
+    rows = []
+    for arm in results.arms.values():
+        for name, curves in (("task", arm.success), *arm.modules.items()):
+            rows.append(
+                (
+                    arm.arm,
+                    name,
+                    str(len(arm.seeds)),
+                    f"{curves[:, 0].mean():.2f}",
+                    f"{curves[:, -1].mean():.2f}",
+                )
+            )
+    _table(("arm", "module", "seeds", "epoch-0 success", "last success"), rows)
+    print(f"the report (curves, every metric with its interval): modbench report {results_root}")
 
 
 def cmd_report(args: argparse.Namespace) -> int:
@@ -449,39 +480,6 @@ def cmd_regress(args: argparse.Namespace) -> int:
     return 0
 
 
-def cmd_scenario(args: argparse.Namespace) -> int:
-    import torch
-
-    from modbench import matrix
-    from modbench.scenarios import get_scenario
-    from modbench.stats import first_crossing
-
-    torch.set_num_threads(args.threads)
-    scenario = get_scenario(args.name)
-    budget = _budget(args)
-    root = Path(args.out or f"results/scenarios/{scenario.name}")
-    rows = []
-    for arm in scenario.arms:
-        settings: dict[str, object] = {"device": args.device, **arm.settings}
-        if args.repo and arm.agent == "mddpg":
-            settings["repo"] = args.repo
-        for seed in args.seeds:
-            spec = matrix.RunSpec(scenario.name, arm.name, arm.agent, scenario.target, seed, budget, settings)
-            curve = _train_with_bar(spec, root / f"{arm.name}-seed{seed}")
-            modules = [c.removeprefix("success/") for c in curve[0] if c.startswith("success/")]
-            for module in modules:
-                epochs = np.array([row["epoch"] for row in curve])
-                success = np.array([row[f"success/{module}"] for row in curve])
-                reached = first_crossing(epochs, success, 0.9)
-                rows.append(
-                    (arm.name, str(seed), module, f"{success[0]:.2f}", f"{success[-1]:.2f}",
-                     str(int(reached)) if reached is not None else f"> {int(epochs[-1])}")
-                )  # fmt: skip
-    print(f"{scenario.name}: {scenario.description} (target {scenario.target}; runs in {root})")
-    _table(("arm", "seed", "module", "epoch-0 success", "last success", "epochs to 0.9"), rows)
-    return 0
-
-
 def _positive(value: str) -> int:
     number = int(value)
     if number < 1:
@@ -512,29 +510,41 @@ class _Parser(argparse.ArgumentParser):
         self.exit(EXIT_USAGE, f"{self.prog}: error: {message} (see '{self.prog} --help')\n")
 
 
-def _add_budget_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--epochs", type=_non_negative, default=10, help="training epochs (default 10)")
-    p.add_argument("--cycles", type=_positive, default=50, help="cycles per epoch (default 50; thesis 50)")
-    p.add_argument(
-        "--rollouts-per-cycle", type=_positive, default=2, help="episodes per cycle per worker (2)"
-    )
-    p.add_argument("--updates-per-cycle", type=_positive, default=40, help="updates per cycle (default 40)")
-    p.add_argument("--test-episodes", type=_positive, default=10, help="test episodes per epoch (default 10)")
-    p.add_argument(
-        "--workers-equivalent", type=_positive, default=1,
-        help="N-worker protocol of baselines HER: N x rollouts per cycle, N x batch_size (default 1)",
-    )  # fmt: skip
-    p.add_argument(
-        "--stop-at-success", type=float, metavar="RATE",
-        help="stop once the test success reaches RATE (default: run every epoch)",
-    )  # fmt: skip
-    p.add_argument(
-        "--stop-window", type=_positive, default=1, metavar="N",
-        help="with --stop-at-success: stop when the mean of the last N evaluations reaches RATE "
-        "(default 1; the report's time to threshold reads the mean of 3)",
-    )  # fmt: skip
+#: The flags of ``Budget``'s fields (their defaults are Budget's: one set of defaults).
+BUDGET_HELP = {
+    "epochs": "training epochs",
+    "cycles": "cycles per epoch (thesis 50)",
+    "rollouts_per_cycle": "episodes per cycle per worker",
+    "updates_per_cycle": "updates per cycle",
+    "test_episodes": "test episodes per evaluation",
+    "workers_equivalent": "the N-worker protocol of baselines HER: N x rollouts per cycle, N x batch_size",
+    "stop_at_success": "stop once the test success reaches this rate (default: run every epoch)",
+    "stop_window": "with --stop-at-success: stop when the mean of the last N evaluations reaches it "
+    "(the report's time to threshold reads the mean of 3)",
+}
+
+
+def _add_budget_arguments(p: argparse.ArgumentParser | argparse._ArgumentGroup) -> None:
+    """One flag per ``Budget`` field (``--epochs``, ``--cycles``, ...), defaults from ``Budget``."""
+    from dataclasses import fields
+
+    from modbench.agents import Budget
+
+    for f in fields(Budget):
+        kind = float if f.name == "stop_at_success" else _non_negative if f.name == "epochs" else _positive
+        shown = "" if f.default is None else f" (default {f.default})"
+        p.add_argument(f"--{f.name.replace('_', '-')}", type=kind, help=f"{BUDGET_HELP[f.name]}{shown}")
     p.add_argument("--device", default="cpu", help="torch device: cpu (default) or cuda")
     p.add_argument("--threads", type=_positive, default=1, help="torch threads (default 1)")
+
+
+def _budget_fields(args: argparse.Namespace) -> dict[str, Any]:
+    """The budget fields given on the command line (the others keep ``Budget``'s defaults)."""
+    from dataclasses import fields
+
+    from modbench.agents import Budget
+
+    return {f.name: getattr(args, f.name) for f in fields(Budget) if getattr(args, f.name, None) is not None}
 
 
 def _add_runner_arguments(p: argparse.ArgumentParser) -> None:
@@ -594,27 +604,22 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_train)
 
     p = sub.add_parser(
-        "scenario",
-        help="run every arm of a transfer scenario for some seeds and print the jumpstart table",
-        description="Run each arm of a scenario (see 'modbench scenarios') for each seed, one after the "
-        "other, writing one run directory per arm and seed under --out.",
-    )
-    p.add_argument("name", help="scenario name, e.g. thesis-s1")
-    p.add_argument("--seeds", type=_non_negative, nargs="+", default=[0], help="seeds (default 0)")
-    p.add_argument("--out", help="folder of the run directories (default results/scenarios/NAME)")
-    p.add_argument("--repo", help="module repository of the mddpg arms (default: the shipped one)")
-    _add_budget_arguments(p)
-    p.set_defaults(func=cmd_scenario)
-
-    p = sub.add_parser(
         "run",
         help="run a matrix (agents x scenarios x seeds) or a profile; finished runs are skipped",
         description="Run every run of a matrix file or shipped profile (smoke, ...) that is not finished "
         "yet, in a pool of worker processes; each run gets its own directory under --results.",
     )
-    p.add_argument("matrix", help="matrix TOML file, or a profile name (see modbench/profiles)")
+    p.add_argument("matrix", nargs="?", help="matrix TOML file, or a profile name (see modbench/profiles)")
     p.add_argument("--results", help="results folder (default results/MATRIX-NAME)")
+    p.add_argument(
+        "--scenario", metavar="NAME",
+        help="instead of a matrix: every arm of this scenario (see 'modbench scenarios') for --seeds, at "
+        "the budget the flags below give; then a table of each module's epoch-0 (jumpstart) success",
+    )  # fmt: skip
+    p.add_argument("--seeds", type=_seed, nargs="+", default=[0], help="with --scenario: seeds (default 0)")
     _add_runner_arguments(p)
+    budget = p.add_argument_group("budget (with --scenario; a matrix file has its own [budget])")
+    _add_budget_arguments(budget)
     p.set_defaults(func=cmd_run)
 
     p = sub.add_parser(

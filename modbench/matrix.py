@@ -162,30 +162,46 @@ def load_matrix(name_or_path: str) -> Matrix:
         raise ModbenchError(f"{path}: cannot read the matrix ({error})") from None
     except tomllib.TOMLDecodeError as error:
         raise ModbenchError(f"{path}: not valid TOML ({error})") from None
-    refuse_unknown_keys(data, MATRIX_KEYS, str(path))
+    data.setdefault("name", path.stem)
+    return matrix_from_table(data, str(path))
+
+
+def scenario_matrix(scenario: str, seeds: list[int], budget: dict[str, Any]) -> Matrix:
+    """The in-memory matrix of ``modbench run --scenario``: every arm of one shipped scenario, the
+    given seeds and budget fields (the others at ``Budget``'s defaults); named after the scenario."""
+    return matrix_from_table(
+        {"name": scenario, "scenarios": [scenario], "seeds": seeds, "budget": budget}, "--scenario"
+    )
+
+
+def matrix_from_table(data: dict[str, Any], where: str) -> Matrix:
+    """A matrix from its table (a matrix file's TOML, or one made in memory); errors name ``where``."""
+    refuse_unknown_keys(data, MATRIX_KEYS, where)
     known = load_scenarios()
     names = data.get("scenarios", [])
     if not isinstance(names, list) or not names:
-        raise ModbenchError(f"{path}: scenarios must be a non-empty list; choose from: {', '.join(known)}")
+        raise ModbenchError(f"{where}: scenarios must be a non-empty list; choose from: {', '.join(known)}")
     for name in names:
         if name not in known:
             raise ModbenchError(
-                f"{path}: scenarios: unknown scenario {name!r}; choose from: {', '.join(known)}"
+                f"{where}: scenarios: unknown scenario {name!r}; choose from: {', '.join(known)}"
             )
     repeated = sorted({n for n in names if names.count(n) > 1})
     if repeated:
         raise ModbenchError(
-            f"{path}: scenarios: {repeated} listed more than once (each is run once per seed)"
+            f"{where}: scenarios: {repeated} listed more than once (each is run once per seed)"
         )
     scenarios = tuple(known[n] for n in names)
     arms = data.get("arms")
     if arms is not None:
         if not isinstance(arms, list) or not arms or not all(isinstance(a, str) for a in arms):
-            raise ModbenchError(f"{path}: arms must be a non-empty list of arm names, got {arms!r}")
+            raise ModbenchError(f"{where}: arms must be a non-empty list of arm names, got {arms!r}")
         valid = sorted({a.name for s in scenarios for a in s.arms})
         bad = [a for a in arms if a not in valid]
         if bad:
-            raise ModbenchError(f"{path}: arms: unknown arm(s) {bad}; the scenarios have: {', '.join(valid)}")
+            raise ModbenchError(
+                f"{where}: arms: unknown arm(s) {bad}; the scenarios have: {', '.join(valid)}"
+            )
         arms = tuple(arms)
     seeds = data.get("seeds", [0])
     if (
@@ -194,34 +210,34 @@ def load_matrix(name_or_path: str) -> Matrix:
         or any(type(s) is not int or not 0 <= s <= MAX_SEED for s in seeds)
     ):
         raise ModbenchError(
-            f"{path}: seeds must be a non-empty list of integers in [0, 2**63 - 1], got {seeds!r}"
+            f"{where}: seeds must be a non-empty list of integers in [0, 2**63 - 1], got {seeds!r}"
         )
     if len(set(seeds)) != len(seeds):
-        raise ModbenchError(f"{path}: seeds: {seeds!r} repeats a seed (a repeated run is not another seed)")
-    name = data.get("name", path.stem)
-    if not is_plain_name(name):  # it names the default results folder: never a path
+        raise ModbenchError(f"{where}: seeds: {seeds!r} repeats a seed (a repeated run is not another seed)")
+    name = data.get("name")
+    if not isinstance(name, str) or not is_plain_name(name):  # it names the results folder: never a path
         raise ModbenchError(
-            f"{path}: name must be a plain name (letters, digits, '_', '.', '-'; it names the results "
+            f"{where}: name must be a plain name (letters, digits, '_', '.', '-'; it names the results "
             f"folder results/NAME), got {name!r}"
         )
     budget_table = data.get("budget", {})
-    budget = _budget(budget_table, f"{path}: budget")
+    budget = _budget(budget_table, f"{where}: budget")
     arm_tables = data.get("arm_budget", {})
     if not isinstance(arm_tables, dict):
-        raise ModbenchError(f"{path}: arm_budget must be a table of [arm_budget.ARM] tables")
+        raise ModbenchError(f"{where}: arm_budget must be a table of [arm_budget.ARM] tables")
     all_arms = sorted({a.name for s in scenarios for a in s.arms})
     arm_budgets = {}
     for arm, table in arm_tables.items():
         if arm not in all_arms:
             raise ModbenchError(
-                f"{path}: arm_budget: unknown arm {arm!r}; the scenarios have: {', '.join(all_arms)}"
+                f"{where}: arm_budget: unknown arm {arm!r}; the scenarios have: {', '.join(all_arms)}"
             )
         if not isinstance(table, dict):
-            raise ModbenchError(f"{path}: arm_budget.{arm} must be a table of budget fields")
-        arm_budgets[arm] = _budget({**budget_table, **table}, f"{path}: arm_budget.{arm}")
+            raise ModbenchError(f"{where}: arm_budget.{arm} must be a table of budget fields")
+        arm_budgets[arm] = _budget({**budget_table, **table}, f"{where}: arm_budget.{arm}")
     settings = data.get("settings", {})
     if not isinstance(settings, dict):
-        raise ModbenchError(f"{path}: settings must be a table")
+        raise ModbenchError(f"{where}: settings must be a table")
     for scenario in scenarios:  # a bad decomposition is refused before anything runs
         for arm in scenario.arms:
             choice = {**settings, **arm.settings}.get("decomposition")

@@ -45,6 +45,7 @@ from modbench.ddpg import (
 from modbench.decompose import DEFAULT as DEFAULT_DECOMPOSITION
 from modbench.decompose import decomposed
 from modbench.errors import ModbenchError
+from modbench.features import ACTION_DIM
 from modbench.modules import Composer, ModuleView
 from modbench.provenance import git_commit
 from modbench.registry import make_task, task_spec
@@ -276,7 +277,7 @@ class MDDPGAgent:
             DDPGLearner(
                 obs_dim=view.obs_dim,
                 goal_dim=view.goal_dim,
-                action_dim=4,
+                action_dim=ACTION_DIM,
                 max_length=spec.max_episode_steps,
                 reward_fn=view.compute_reward,
                 config=self.config,
@@ -312,7 +313,7 @@ class MDDPGAgent:
                 robot=spec.robot, features=view.spec.features, achieved=view.spec.achieved,
                 subgoal=view.spec.subgoal, decomposition=spec.decomposition, handover=view.spec.handover,
                 handover_threshold=view.spec.handover_threshold, obs_dim=view.obs_dim, goal_dim=view.goal_dim,
-                action_dim=4,
+                action_dim=ACTION_DIM,
                 hidden=self.config.hidden, seed=seed, budget=budget.record(), env_steps=curve[-1].env_steps,
                 final_success=curve[-1].module_success.get(view.spec.name, float("nan")),
                 code_version={"modbench": __version__, **git_commit()},

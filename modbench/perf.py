@@ -14,6 +14,7 @@ from typing import Any
 import gymnasium
 import numpy as np
 
+from modbench.features import ACTION_DIM
 from modbench.registry import make_task, task_spec
 
 
@@ -74,7 +75,13 @@ def _fetch_push_like_learner(buffer_size: int, seed: int = 0) -> Any:
     from modbench.replay import Segment
 
     learner = DDPGLearner(
-        25, 3, 4, 50, lambda a, d: sparse_reward(a, d, 0.05), DDPGConfig(buffer_size=buffer_size), seed
+        25,
+        3,
+        ACTION_DIM,
+        50,
+        lambda a, d: sparse_reward(a, d, 0.05),
+        DDPGConfig(buffer_size=buffer_size),
+        seed,
     )
     rng = np.random.default_rng(seed)
     segments = [
@@ -217,7 +224,7 @@ def update_cost(calls: int = 400, chunks: int = 8) -> dict[str, float]:
     """ms per update, timed side by side: modbench's learner (HER sampling + normalization +
     update), the bare eager update of the same networks, and the update's arithmetic floor."""
     learner = _fetch_push_like_learner(buffer_size=100_000)
-    gemms = update_gemms(25, 3, 4, learner.config.hidden, learner.config.batch_size)
+    gemms = update_gemms(25, 3, ACTION_DIM, learner.config.hidden, learner.config.batch_size)
     return interleaved_ms(
         {UPDATE: learner.update, BARE: BareUpdate(), FLOOR: ArithmeticFloor(gemms)}, calls, chunks
     )
@@ -354,7 +361,7 @@ def peak_memory_mb(task_id: str, buffer_size: int = 1_000_000, cycles: int = 2) 
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
     result: dict[str, float] = json.loads(out.strip().splitlines()[-1])
     # the buffer's arrays are allocated in full but only touched as episodes arrive
-    obs, goal, act, horizon = 25, 3, 4, 50
+    obs, goal, act, horizon = 25, 3, ACTION_DIM, 50
     episodes = buffer_size // horizon
     result["buffer_allocated_mb"] = (
         4 * episodes * ((horizon + 1) * (obs + goal) + horizon * (goal + act)) / 2**20
@@ -394,7 +401,7 @@ def learner_report(task_id: str, calls: int, cycles: int, rounds: int, breakdown
     SB3 and the memory of a full buffer; True if the update and the loop meet their targets."""
     ms = update_cost(calls=calls)
     ours, bare, floor = ms[UPDATE], ms[BARE], ms[FLOOR]
-    gemms = update_gemms(25, 3, 4, (256, 256, 256), 256)
+    gemms = update_gemms(25, 3, ACTION_DIM, (256, 256, 256), 256)
     gflop = gemm_flops(gemms) / 1e9
     print(f"per update (3x256 actor+critic, batch 256, FetchPush shapes; {gflop:.3f} GFLOP in "
           f"{len(gemms)} matrix products):")  # fmt: skip

@@ -105,3 +105,43 @@ def test_train_bad_input_is_one_line_and_exit_2(tmp_path, args, message):
     assert result.returncode == 2, result.stderr
     assert message in result.stderr
     assert len(result.stderr.strip().splitlines()) == 1, result.stderr
+
+
+def test_run_scenario_is_an_in_memory_matrix_with_a_jumpstart_table(tmp_path):
+    results = tmp_path / "toy"
+    budget = ["--epochs", "1", "--cycles", "1", "--updates-per-cycle", "2", "--test-episodes", "2"]
+    argv = [
+        "run",
+        "--scenario",
+        "toy-push",
+        "--seeds",
+        "0",
+        *budget,
+        "--results",
+        str(results),
+        "--workers",
+        "2",
+    ]
+    first = _run(*argv)
+    assert first.returncode == 0, first.stderr
+    assert "mddpg-from-reach  reach_object" in first.stdout and "epoch-0 success" in first.stdout
+    manifest = json.loads((results / "matrix.json").read_text())
+    assert manifest["name"] == "toy-push" and manifest["budget"]["epochs"] == 1 and manifest["seeds"] == [0]
+    again = _run(*argv)
+    assert again.returncode == 0 and "0 run(s) finished, 7 already done (skipped)" in again.stdout
+
+
+@pytest.mark.parametrize(
+    ("argv", "message"),
+    [
+        (["run"], "name a matrix (file or profile) or --scenario NAME"),
+        (["run", "smoke", "--scenario", "toy-push"], "not both or neither"),
+        (["run", "smoke", "--epochs", "3"], "go with --scenario"),
+        (["run", "--scenario", "toy-pull"], "unknown scenario 'toy-pull'"),
+        (["run", "--scenario", "toy-push", "--cycles", "0"], "must be >= 1"),
+    ],
+)
+def test_run_refuses_a_matrix_and_a_scenario_mixed_in_one_line(argv, message):
+    result = _run(*argv)
+    lines = result.stderr.strip().splitlines()
+    assert result.returncode == 2 and len(lines) == 1 and message in lines[0], result.stderr
