@@ -1,7 +1,7 @@
 """Agents: what the runner trains. A small protocol, a training budget, and the curve records.
 
 Agents register themselves here by name (``register_agent``); the bundled baselines do so when
-``modbench.baselines`` is imported (``modbench.registry.load_builtin_agents``).
+``modbench.baselines`` is imported (``modbench.builtins.load_builtin_agents``).
 """
 
 from __future__ import annotations

@@ -739,7 +739,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     for handler in logging.getLogger().handlers:  # a run's own log (log.txt) may ask for more
         handler.setLevel(level)
     _quiet_simulators()
-    from modbench.registry import load_builtin_agents, load_builtin_tasks
+    from modbench.builtins import load_builtin_agents, load_builtin_tasks
 
     try:
         load_builtin_tasks()

@@ -31,7 +31,8 @@ def trivial_floor(task_id: str, resets: int = DEFAULT_RESETS, seed: int = SEED) 
     The first reset is seeded with ``seed``, the others continue its random stream, so the value
     is reproducible for a given ``(task_id, resets, seed)``.
     """
-    from modbench.registry import load_builtin_tasks, make_task
+    from modbench.builtins import load_builtin_tasks
+    from modbench.registry import make_task
 
     if resets < 1:
         raise ValueError(f"resets must be >= 1, got {resets}")
@@ -49,7 +50,8 @@ def trivial_floor(task_id: str, resets: int = DEFAULT_RESETS, seed: int = SEED) 
 
 def default_resets(task_id: str) -> int:
     """The number of resets ``cached_floors`` measures ``task_id`` with: its simulator's default."""
-    from modbench.registry import load_builtin_tasks, task_spec
+    from modbench.builtins import load_builtin_tasks
+    from modbench.registry import task_spec
 
     load_builtin_tasks()
     return RESETS_BY_SIMULATOR.get(task_spec(task_id).simulator, DEFAULT_RESETS)

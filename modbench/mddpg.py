@@ -33,7 +33,7 @@ from typing import Any
 import numpy as np
 
 from modbench import __version__
-from modbench.agents import Budget, EvalPoint, OnEpoch
+from modbench.agents import Budget, EvalPoint, OnEpoch, register_agent
 from modbench.ddpg import (
     DDPGConfig,
     DDPGLearner,
@@ -320,3 +320,6 @@ class MDDPGAgent:
                 extra={"initialized_from": asdict(choice), "epochs_trained": curve[-1].epoch},
             )  # fmt: skip
             repository.save(descriptor, learner_tensors(learner))
+
+
+register_agent("mddpg", MDDPGAgent)

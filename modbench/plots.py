@@ -112,7 +112,8 @@ def aggregate_plot(aggregates: list[Aggregate]) -> str:
 def similarity_heatmap(results: ResultSet) -> str | None:
     """Descriptor similarity of every module of the scenarios' targets to every stored module of
     the repository the runs used (what M-DDPG ranks before a transfer)."""
-    from modbench.registry import load_builtin_tasks, task_spec
+    from modbench.builtins import load_builtin_tasks
+    from modbench.registry import task_spec
     from modbench.repository import SHIPPED, ModuleRepository
     from modbench.similarity import descriptor_similarity
 

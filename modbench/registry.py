@@ -1,13 +1,12 @@
 """The one registry of tasks: modbench's own specs, also registered with Gymnasium.
 
 ``gymnasium.make("modbench/FetchPush-v0")`` works once ``modbench.tasks`` has been imported
-(``import modbench.tasks``). The core library never imports ``modbench.tasks`` itself, except
-through ``load_builtin_tasks`` here, which the CLI calls.
+(``import modbench.tasks``). The registry imports no task and no agent: ``modbench.builtins``
+imports the bundled ones, which register themselves.
 """
 
 from __future__ import annotations
 
-import importlib
 from typing import Any
 
 import gymnasium
@@ -31,17 +30,6 @@ def register_task(spec: TaskSpec, entry_point: str, kwargs: dict[str, Any] | Non
     _TASKS[spec.id] = spec
 
 
-def load_builtin_tasks() -> None:
-    """Import the bundled adapters (``modbench.tasks``) so that they register themselves."""
-    try:  # gymnasium-robotics prints a note about Adroit v1 rewards (not used here) at every import
-        from farama_notifications import notifications
-
-        notifications.pop("gymnasium_robotics", None)
-    except ImportError:
-        pass
-    importlib.import_module("modbench.tasks")
-
-
 def task_ids() -> list[str]:
     return sorted(_TASKS)
 
@@ -57,12 +45,3 @@ def make_task(task_id: str, **kwargs: Any) -> gymnasium.Env:
     """``gymnasium.make`` of a registered modbench task (with its TimeLimit)."""
     task_spec(task_id)
     return gymnasium.make(task_id, **kwargs)
-
-
-def load_builtin_agents() -> None:
-    """Register M-DDPG, then import ``modbench.baselines``, whose agents register themselves."""
-    from modbench.agents import register_agent
-    from modbench.mddpg import MDDPGAgent
-
-    register_agent("mddpg", MDDPGAgent)
-    importlib.import_module("modbench.baselines")

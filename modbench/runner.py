@@ -179,7 +179,7 @@ def _sigint_blocked() -> Iterator[None]:
 def _setup_worker() -> None:
     import torch
 
-    from modbench.registry import load_builtin_agents, load_builtin_tasks
+    from modbench.builtins import load_builtin_agents, load_builtin_tasks
 
     torch.set_num_threads(1)
     load_builtin_tasks()

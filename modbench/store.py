@@ -29,7 +29,6 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
-from modbench.agents import EvalPoint
 from modbench.errors import ModbenchError
 
 log = logging.getLogger(__name__)
@@ -66,10 +65,6 @@ def read_json(path: Path) -> Any:
         return None
 
 
-def curve_csv(points: list[EvalPoint]) -> str:
-    return rows_csv([p.row() for p in points])
-
-
 def rows_csv(rows: list[dict[str, Any]]) -> str:
     columns = list(rows[0]) if rows else []
     for row in rows:
@@ -79,10 +74,6 @@ def rows_csv(rows: list[dict[str, Any]]) -> str:
     writer.writeheader()
     writer.writerows(rows)
     return buffer.getvalue()
-
-
-def write_curve(run_dir: Path, points: list[EvalPoint]) -> None:
-    atomic_write_text(run_dir / CURVE_FILE, curve_csv(points))
 
 
 def read_curve(run_dir: Path) -> list[dict[str, float]]:

@@ -34,7 +34,7 @@ def main() -> None:
 
     import modbench.tasks  # noqa: F401  (registers the tasks)
     from modbench.agents import Budget, make_agent
-    from modbench.registry import load_builtin_agents
+    from modbench.builtins import load_builtin_agents
 
     load_builtin_agents()
     torch.set_num_threads(1)

@@ -3,6 +3,7 @@ import subprocess
 import sys
 
 import pytest
+import torch
 
 from modbench.cli import main
 
@@ -90,7 +91,11 @@ def test_train_writes_config_provenance_and_curve(tmp_path):
         (["--set", "polyak=1.5"], "polyak"),
         (["--set", "learning_rat=0.1"], "bad setting"),
         (["--set", "oops"], "KEY=VALUE"),
-        (["--device", "cuda"], "CUDA is not available"),
+        pytest.param(
+            ["--device", "cuda"],
+            "CUDA is not available",
+            marks=pytest.mark.skipif(torch.cuda.is_available(), reason="a CUDA device is here"),
+        ),  # fmt: skip
     ],
 )
 def test_train_bad_input_is_one_line_and_exit_2(tmp_path, args, message):

@@ -1,0 +1,90 @@
+"""Imports run one way: no cycle among the project's modules, function-level imports counted."""
+
+import ast
+import pathlib
+
+ROOT = pathlib.Path(__file__).resolve().parents[2]
+#: import name -> folder (tasks/ and baselines/ install as modbench.tasks and modbench.baselines)
+PACKAGES = {
+    "modbench": ROOT / "modbench",
+    "modbench.tasks": ROOT / "tasks",
+    "modbench.baselines": ROOT / "baselines",
+}
+
+
+def _modules() -> dict[str, pathlib.Path]:
+    found = {}
+    for package, folder in PACKAGES.items():
+        for path in folder.rglob("*.py"):
+            parts = [p for p in path.relative_to(folder).with_suffix("").parts if p != "__init__"]
+            found[".".join([package, *parts])] = path
+    return found
+
+
+def import_graph() -> dict[str, set[str]]:
+    """Module -> the project modules it imports anywhere in its file (the package root aside)."""
+    modules = _modules()
+    graph = {}
+    for name, path in modules.items():
+        imported = set()
+        for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+            if (
+                isinstance(node, ast.ImportFrom)
+                and node.level == 0
+                and (node.module or "").startswith("modbench")
+            ):
+                target = node.module or ""
+                imported |= {f"{target}.{a.name}" for a in node.names} & set(modules)
+                while target not in modules and "." in target:
+                    target = target.rsplit(".", 1)[0]
+                imported.add(target)
+            elif isinstance(node, ast.Import):
+                imported |= {a.name for a in node.names} & set(modules)
+        graph[name] = imported & set(modules) - {name, "modbench"}
+    return graph
+
+
+def cycles(graph: dict[str, set[str]]) -> list[list[str]]:
+    """The strongly connected components of more than one module (Tarjan)."""
+    index: dict[str, int] = {}
+    low: dict[str, int] = {}
+    stack: list[str] = []
+    found = []
+
+    def visit(v: str) -> None:
+        index[v] = low[v] = len(index)
+        stack.append(v)
+        for w in graph[v]:
+            if w not in index:
+                visit(w)
+                low[v] = min(low[v], low[w])
+            elif w in stack:
+                low[v] = min(low[v], index[w])
+        if low[v] == index[v]:
+            component = []
+            while not component or component[-1] != v:
+                component.append(stack.pop())
+            if len(component) > 1:
+                found.append(sorted(component))
+
+    for v in sorted(graph):
+        if v not in index:
+            visit(v)
+    return found
+
+
+def test_the_cycle_finder_finds_a_cycle():
+    assert cycles({"a": {"b"}, "b": {"c"}, "c": {"a"}, "d": {"a"}}) == [["a", "b", "c"]]
+
+
+def test_no_import_cycle_among_the_project_modules():
+    graph = import_graph()
+    assert len(graph) > 40 and "modbench.registry" in graph
+    assert cycles(graph) == []
+
+
+def test_the_registry_imports_no_task_and_no_agent():
+    imported = import_graph()["modbench.registry"]
+    assert not {
+        m for m in imported if m.startswith(("modbench.tasks", "modbench.baselines", "modbench.mddpg"))
+    }
