@@ -30,6 +30,7 @@ import numpy as np
 
 from modbench import metrics
 from modbench.errors import ModbenchError
+from modbench.scenarios import THESIS_KEYS, ThesisRole
 from modbench.stats import (
     MIN_SEEDS_FOR_CI,
     NAN,
@@ -120,6 +121,7 @@ class ScenarioInfo:
     target: str
     arms: tuple[tuple[str, str], ...]  # (arm name, agent)
     twins: dict[str, str] = field(default_factory=dict, hash=False)  # arm -> its untransferred twin arm
+    thesis: ThesisRole | None = None  # the thesis scenario it stands for (``modbench.claims``)
 
     @property
     def reference(self) -> str | None:
@@ -194,7 +196,8 @@ def load_result_set(root: Path) -> ResultSet:
         scenarios = [
             ScenarioInfo(s["name"], s.get("description", ""), s["target"],
                          tuple((a["name"], a["agent"]) for a in s["arms"]),
-                         {a["name"]: a["twin"] for a in s["arms"] if a.get("twin")})
+                         {a["name"]: a["twin"] for a in s["arms"] if a.get("twin")},
+                         ThesisRole(**s["thesis"]) if "thesis" in s else _shipped_role(s["name"]))
             for s in manifest["scenarios"]
         ]  # fmt: skip
         name, description = manifest.get("name", root.name), manifest.get("description", "")
@@ -207,6 +210,18 @@ def load_result_set(root: Path) -> ResultSet:
     return ResultSet(
         root, name, description, budget, seeds, scenarios, arms, missing, configs, provenance, notes
     )
+
+
+def _shipped_role(scenario: str) -> ThesisRole | None:
+    """The thesis role of a shipped scenario of this name: for results whose ``matrix.json`` was
+    written before scenarios recorded it."""
+    from modbench.scenarios import load_scenarios
+
+    try:
+        shipped = load_scenarios().get(scenario)
+    except ModbenchError:  # the shipped scenarios' tasks are not registered in this process
+        return None
+    return shipped.thesis if shipped is not None else None
 
 
 def _read_manifest(root: Path) -> dict[str, Any] | None:
@@ -250,6 +265,15 @@ def _manifest_problem(manifest: Any) -> str | None:
             for a in arms
         ):
             return f"scenarios[{i}].arms must be a list of objects with the strings name and agent"
+        thesis = scenario.get("thesis", {"scenario": 1, "from_reach": "", "from_other": ""})
+        if (
+            not isinstance(thesis, dict)
+            or sorted(thesis) != sorted(THESIS_KEYS)
+            or type(thesis["scenario"]) is not int
+        ):
+            return (
+                f"scenarios[{i}].thesis must be an object with scenario (1 or 2), from_reach and from_other"
+            )
     for key in ("budget",):
         if not isinstance(manifest.get(key, {}), dict):
             return f"{key} must be an object"

@@ -12,7 +12,9 @@ Each claim cites where the thesis makes it and is marked with one status:
 - ``not measured: needs >= 5 seeds``: the variance claim, which a spread over 2-4 seeds cannot
   support.
 
-``thesis_claims`` returns no claim at all when the results hold neither thesis scenario.
+Which scenario of the results stands for which of the thesis', and which of its arms the claims
+judge, is data: the scenario's ``thesis`` table (``modbench.scenarios``). ``thesis_claims``
+returns no claim at all when the results hold neither thesis scenario.
 """
 
 from __future__ import annotations
@@ -23,14 +25,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from modbench.analysis import TASK, MetricRow, ResultSet, find_row
+from modbench.analysis import TASK, MetricRow, ResultSet, ScenarioInfo, find_row
 from modbench.stats import MIN_SEEDS_FOR_CI
 
 HELD, NOT_HELD, NOT_MEASURED = "held", "not held", "not yet measured"
 AT_BUDGET = "not measured at this budget"
 OVERLAP = "not decided: intervals overlap"
 FEW_SEEDS = f"not measured: needs >= {MIN_SEEDS_FOR_CI} seeds"
-SCENARIO_1, SCENARIO_2 = "thesis-s1", "thesis-s2"
 THESIS_EPOCHS = 50  # the thesis trained every arm for up to 50 epochs
 FULLY_LEARNED, STAYED_BELOW = 0.9, 0.7
 SCENARIOS_SOURCE = "Chen 2020, section 5.2"  # the transfer scenarios and their results
@@ -62,29 +63,32 @@ def _judged(
     return Claim(text, f"{measured} (after {shown} of the thesis' {THESIS_EPOCHS} epochs)", AT_BUDGET, source)
 
 
-#: The arms the thesis' claims are about: M-DDPG with the reach module from Reach or from the
-#: other task, in the thesis' own (centre) decomposition. The scenarios' other M-DDPG arms
-#: (from scratch, frozen, other decompositions) are in the metric tables, not in the claims.
-THESIS_ARMS = {
-    SCENARIO_1: ("mddpg-from-reach", "mddpg-from-push"),
-    SCENARIO_2: ("mddpg-from-reach", "mddpg-from-pnp"),
-}
+def _thesis_scenario(results: ResultSet, number: int) -> ScenarioInfo | None:
+    """The scenario of the results that stands for the thesis' Scenario ``number`` (1 or 2)."""
+    return next((s for s in results.scenarios if s.thesis is not None and s.thesis.scenario == number), None)
 
 
-def _transfer_arms(results: ResultSet, scenario: str) -> list[str]:
-    return [arm for arm in THESIS_ARMS.get(scenario, ()) if results.arm(scenario, arm) is not None]
+def _transfer_arms(results: ResultSet, info: ScenarioInfo) -> list[str]:
+    """The thesis' transfer arms of ``info`` (from Reach, from the other task) that have results:
+    M-DDPG in the thesis' own decomposition. The scenario's other arms (from scratch, frozen,
+    other decompositions) are in the metric tables, not in the claims."""
+    assert info.thesis is not None
+    arms = (info.thesis.from_reach, info.thesis.from_other)
+    return [arm for arm in arms if results.arm(info.name, arm) is not None]
 
 
 def _reduction_claim(
-    results: ResultSet, rows: list[MetricRow], scenarios: list[str], at_least: float, text: str, source: str
+    results: ResultSet, rows: list[MetricRow], numbers: list[int], at_least: float, text: str, source: str
 ) -> Claim:
+    infos = [info for n in numbers if (info := _thesis_scenario(results, n)) is not None]
     found = [
-        (s, arm, find_row(rows, s, arm, TASK, "ttt_reduction"))
-        for s in scenarios
-        for arm in _transfer_arms(results, s)
+        (info.name, arm, find_row(rows, info.name, arm, TASK, "ttt_reduction"))
+        for info in infos
+        for arm in _transfer_arms(results, info)
     ]
     if not found:
-        return Claim(text, f"{' and '.join(scenarios)} not in these results", NOT_MEASURED, source)
+        wanted = " and ".join(f"thesis Scenario {n}" for n in numbers)
+        return Claim(text, f"{wanted} not in these results", NOT_MEASURED, source)
     parts, values, undefined, bounds = [], [], False, []
     for s, arm, row in found:
         if row is None or not np.isfinite(row.value):
@@ -117,14 +121,16 @@ def _fully_learned(results: ResultSet, rows: list[MetricRow]) -> Claim:
         f"Scenario 1: M-DDPG fully learns Pick-and-Place (asymptotic success ≥ {FULLY_LEARNED:.0%}) "
         f"while DDPG+HER stays below {STAYED_BELOW:.0%}"
     )
-    info = next((s for s in results.scenarios if s.name == SCENARIO_1), None)
-    arms = _transfer_arms(results, SCENARIO_1)
+    info = _thesis_scenario(results, 1)
+    arms = _transfer_arms(results, info) if info else []
     scratch = (
-        find_row(rows, SCENARIO_1, info.reference, TASK, "asymptotic") if info and info.reference else None
+        find_row(rows, info.name, info.reference, TASK, "asymptotic") if info and info.reference else None
     )
-    if not arms or scratch is None:
-        return Claim(text, f"{SCENARIO_1} with M-DDPG and DDPG+HER arms not in these results", NOT_MEASURED)
-    mddpg = [find_row(rows, SCENARIO_1, a, TASK, "asymptotic") for a in arms]
+    if info is None or not arms or scratch is None:
+        return Claim(
+            text, "thesis Scenario 1 with M-DDPG and DDPG+HER arms not in these results", NOT_MEASURED
+        )
+    mddpg = [find_row(rows, info.name, a, TASK, "asymptotic") for a in arms]
     values = {a: r.value for a, r in zip(arms, mddpg, strict=True) if r is not None}
     measured = ", ".join(f"{a} {v:.2f}" for a, v in values.items()) + f"; DDPG+HER {scratch.value:.2f}"
     held = all(v >= FULLY_LEARNED for v in values.values()) and scratch.value < STAYED_BELOW
@@ -142,12 +148,16 @@ def _reach_worse_in_s2(results: ResultSet, rows: list[MetricRow]) -> Claim:
         "Scenario 2: transfer from Reach is slightly worse than from Pick-and-Place "
         "(area under the success curve)"
     )
-    reach = find_row(rows, SCENARIO_2, "mddpg-from-reach", TASK, "auc")
-    pnp = find_row(rows, SCENARIO_2, "mddpg-from-pnp", TASK, "auc")
+    info = _thesis_scenario(results, 2)
+    if info is None or info.thesis is None:
+        return Claim(text, "thesis Scenario 2 not in these results", NOT_MEASURED)
+    role = info.thesis
+    reach = find_row(rows, info.name, role.from_reach, TASK, "auc")
+    pnp = find_row(rows, info.name, role.from_other, TASK, "auc")
     if reach is None or pnp is None:
         return Claim(
             text,
-            f"{SCENARIO_2} arms mddpg-from-reach and mddpg-from-pnp not both in these results",
+            f"{info.name} arms {role.from_reach} and {role.from_other} not both in these results",
             NOT_MEASURED,
         )
     measured = f"from Reach {_with_interval(reach)}, from PnP {_with_interval(pnp)}"
@@ -164,12 +174,12 @@ def _reach_worse_in_s2(results: ResultSet, rows: list[MetricRow]) -> Claim:
 def _lower_variance(results: ResultSet) -> Claim:
     text = "M-DDPG has lower variance across seeds than DDPG+HER (std of the final task success)"
     pairs = []
-    for s in (SCENARIO_1, SCENARIO_2):
-        info = next((x for x in results.scenarios if x.name == s), None)
-        scratch = results.arm(s, info.reference) if info and info.reference else None
+    for info in filter(None, (_thesis_scenario(results, 1), _thesis_scenario(results, 2))):
+        s = info.name
+        scratch = results.arm(s, info.reference) if info.reference else None
         if scratch is None or len(scratch.seeds) < 2:
             continue
-        for arm in _transfer_arms(results, s):
+        for arm in _transfer_arms(results, info):
             curves = results.arm(s, arm)
             if curves is not None and len(curves.seeds) >= 2:
                 pairs.append(
@@ -177,7 +187,7 @@ def _lower_variance(results: ResultSet) -> Claim:
                      min(len(curves.seeds), len(scratch.seeds)))
                 )  # fmt: skip
     if not pairs:
-        return Claim(text, "needs both arms with at least 2 seeds in thesis-s1 or thesis-s2", NOT_MEASURED)
+        return Claim(text, "needs both arms with at least 2 seeds in a thesis scenario", NOT_MEASURED)
     measured = "; ".join(f"{s} {arm}: {a:.3f} vs {b:.3f} (n={n})" for s, arm, a, b, n in pairs)
     if any(n < MIN_SEEDS_FOR_CI for *_, n in pairs):
         return _judged(results, text, measured, FEW_SEEDS)
@@ -188,16 +198,16 @@ def _lower_variance(results: ResultSet) -> Claim:
 
 def thesis_claims(results: ResultSet, rows: list[MetricRow]) -> list[Claim]:
     """The thesis' claims, each with its status; none when neither thesis scenario is in the results."""
-    if not {s.name for s in results.scenarios} & {SCENARIO_1, SCENARIO_2}:
+    if not any(s.thesis is not None for s in results.scenarios):
         return []
     checks: list[Callable[[], Claim]] = [
-        lambda: _reduction_claim(results, rows, [SCENARIO_1], 0.8,
+        lambda: _reduction_claim(results, rows, [1], 0.8,
                                  "Scenario 1 (target Pick-and-Place): transfer cuts the epochs to 60% "
                                  "success by over 80%", SCENARIOS_SOURCE),
-        lambda: _reduction_claim(results, rows, [SCENARIO_2], 0.7,
+        lambda: _reduction_claim(results, rows, [2], 0.7,
                                  "Scenario 2 (target Push): transfer cuts the epochs to 60% success "
                                  "by over 70%", SCENARIOS_SOURCE),
-        lambda: _reduction_claim(results, rows, [SCENARIO_1, SCENARIO_2], 0.75,
+        lambda: _reduction_claim(results, rows, [1, 2], 0.75,
                                  "Both scenarios: 75% fewer epochs to 60% success on average",
                                  HEADLINE_SOURCE),
         lambda: _fully_learned(results, rows),

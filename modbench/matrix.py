@@ -108,7 +108,8 @@ class Matrix:
             "scenarios": [
                 {"name": s.name, "description": s.description, "target": s.target,
                  "arms": [{"name": a.name, "agent": a.agent, **({"twin": a.twin} if a.twin else {})}
-                          for a in s.arms if self.arms is None or a.name in self.arms]}
+                          for a in s.arms if self.arms is None or a.name in self.arms],
+                 **({"thesis": s.thesis.record()} if s.thesis else {})}
                 for s in self.scenarios
             ],
             "runs": [{"key": r.key, "scenario": r.scenario, "arm": r.arm, "seed": r.seed}

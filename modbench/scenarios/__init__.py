@@ -3,8 +3,10 @@
 A file holds ``[scenario.NAME]`` tables with ``description``, ``target`` (a task id) and a list of
 ``[[scenario.NAME.arm]]`` tables with ``name``, ``agent``, optional ``settings`` and optional ``twin``:
 the arm's untransferred twin (another arm of the scenario: the same agent and decomposition
-without transfer), which the report compares it with besides DDPG+HER. Files are
-parsed into frozen dataclasses and validated; errors name the file, the key and the choices.
+without transfer), which the report compares it with besides DDPG+HER. A scenario that stands for
+one of the thesis' (section 5.2) says so with ``thesis = { scenario = 1 or 2, from_reach = ARM,
+from_other = ARM }``: the arms whose results the thesis' claims judge (``modbench.claims``). Files
+are parsed into frozen dataclasses and validated; errors name the file, the key and the choices.
 """
 
 from __future__ import annotations
@@ -20,7 +22,8 @@ from modbench.registry import task_ids
 from modbench.validate import refuse_unknown_keys
 
 BUILTIN = Path(__file__).resolve().parent / "thesis.toml"
-SCENARIO_KEYS = {"description", "target", "arm"}
+SCENARIO_KEYS = {"description", "target", "arm", "thesis"}
+THESIS_KEYS = {"scenario", "from_reach", "from_other"}
 ARM_KEYS = {"name", "agent", "settings", "twin"}
 
 
@@ -33,11 +36,25 @@ class Arm:
 
 
 @dataclass(frozen=True)
+class ThesisRole:
+    """Which of the thesis' scenarios (1: target Pick-and-Place, 2: target Push) a scenario stands
+    for, and its two transfer arms: the reach module from Reach, and from the other source task."""
+
+    scenario: int
+    from_reach: str
+    from_other: str
+
+    def record(self) -> dict[str, Any]:
+        return {"scenario": self.scenario, "from_reach": self.from_reach, "from_other": self.from_other}
+
+
+@dataclass(frozen=True)
 class Scenario:
     name: str
     description: str
     target: str
     arms: tuple[Arm, ...]
+    thesis: ThesisRole | None = None
 
     def arm(self, name: str) -> Arm:
         for arm in self.arms:
@@ -92,8 +109,29 @@ def load_scenarios(path: Path | None = None) -> dict[str, Scenario]:
                 raise ModbenchError(
                     f"{where}.arm[{i}].twin: {arm.twin!r} is not another arm of the scenario; arms: {names}"
                 )
-        scenarios[name] = Scenario(name, str(table.get("description", "")), target, tuple(arms))
+        thesis = _thesis_role(table.get("thesis"), names, f"{where}.thesis")
+        scenarios[name] = Scenario(name, str(table.get("description", "")), target, tuple(arms), thesis)
     return scenarios
+
+
+def _thesis_role(table: Any, arms: list[str], where: str) -> ThesisRole | None:
+    if table is None:
+        return None
+    if not isinstance(table, dict):
+        raise ModbenchError(
+            f"{where}: must be a table {{ scenario = 1 or 2, from_reach = ARM, from_other = ARM }}"
+        )
+    refuse_unknown_keys(table, THESIS_KEYS, where)
+    if table.get("scenario") not in (1, 2) or type(table.get("scenario")) is not int:
+        raise ModbenchError(
+            f"{where}.scenario: the thesis has Scenarios 1 and 2, got {table.get('scenario')!r}"
+        )
+    for key in ("from_reach", "from_other"):
+        if table.get(key) not in arms:
+            raise ModbenchError(
+                f"{where}.{key}: {table.get(key)!r} is not an arm of the scenario; arms: {arms}"
+            )
+    return ThesisRole(table["scenario"], table["from_reach"], table["from_other"])
 
 
 def get_scenario(name: str, path: Path | None = None) -> Scenario:

@@ -17,9 +17,15 @@ from modbench.claims import (
     OVERLAP,
     thesis_claims,
 )
+from modbench.scenarios import ThesisRole
 
 ARMS = (("mddpg-from-reach", "mddpg"), ("ddpg_her-scratch", "ddpg_her"))
 S2_ARMS = (("mddpg-from-reach", "mddpg"), ("mddpg-from-pnp", "mddpg"), ("ddpg_her-scratch", "ddpg_her"))
+# which scenario stands for which of the thesis', and the arms its claims judge: data of the scenario
+ROLES = {
+    "thesis-s1": ThesisRole(1, "mddpg-from-reach", "mddpg-from-push"),
+    "thesis-s2": ThesisRole(2, "mddpg-from-reach", "mddpg-from-pnp"),
+}
 
 
 def curves(scenario: str, arm: str, agent: str, final: list[float]) -> ArmCurves:
@@ -33,7 +39,7 @@ def curves(scenario: str, arm: str, agent: str, final: list[float]) -> ArmCurves
 
 
 def result_set(finals: dict[str, list[float]], epochs: int = 50) -> ResultSet:
-    scenarios = [ScenarioInfo(s, "", "t", ARMS) for s in ("thesis-s1", "thesis-s2")]
+    scenarios = [ScenarioInfo(s, "", "t", ARMS, thesis=role) for s, role in ROLES.items()]
     arms = {(s.name, a): curves(s.name, a, agent, finals[a]) for s in scenarios for a, agent in ARMS}
     return ResultSet(Path("r"), "m", "", {"epochs": epochs}, (0, 1), scenarios, arms, [], [], [])
 
@@ -102,7 +108,7 @@ def test_below_the_thesis_budget_nothing_is_decided():
 
 
 def ordering(reach: tuple[float, float, float], pnp: tuple[float, float, float], label: str):
-    scenarios = [ScenarioInfo("thesis-s2", "", "t", S2_ARMS)]
+    scenarios = [ScenarioInfo("thesis-s2", "", "t", S2_ARMS, thesis=ROLES["thesis-s2"])]
     arms = {("thesis-s2", a): curves("thesis-s2", a, agent, [0.5, 0.5]) for a, agent in S2_ARMS}
     results = ResultSet(Path("r"), "m", "", {"epochs": 50}, (0, 1), scenarios, arms, [], [], [])
     rows = [
@@ -131,6 +137,12 @@ def test_claims_table_only_for_the_thesis_scenarios_and_cites_the_thesis():
     arms = {("toy-push", a): curves("toy-push", a, agent, [0.5, 0.5]) for a, agent in ARMS}
     toy_results = ResultSet(Path("r"), "m", "", {"epochs": 50}, (0, 1), toy, arms, [], [], [])
     assert thesis_claims(toy_results, []) == []
+    # a scenario of any name that declares itself the thesis' Scenario 1 is judged as such
+    mine = [ScenarioInfo("my-pnp", "", "t", ARMS, thesis=ROLES["thesis-s1"])]
+    arms = {("my-pnp", a): curves("my-pnp", a, agent, [0.95, 0.95]) for a, agent in ARMS}
+    named = ResultSet(Path("r"), "m", "", {"epochs": 50}, (0, 1), mine, arms, [], [], [])
+    rows = [asymptote("my-pnp", "mddpg-from-reach", 0.95), asymptote("my-pnp", "ddpg_her-scratch", 0.4)]
+    assert claim(thesis_claims(named, rows), "fully learns").status == HELD
     claims = thesis_claims(result_set({"mddpg-from-reach": [0.5, 0.5], "ddpg_her-scratch": [0.5, 0.5]}), [])
     assert len(claims) == 6
     for c in claims:
@@ -143,3 +155,52 @@ def test_status_classes(status, css):
     from modbench.claims import Claim
 
     assert Claim("c", "m", status).css == css
+
+
+SCENARIO_FILE = """[scenario.my-pnp]
+target = "modbench/ToyPush-v0"
+thesis = THESIS
+[[scenario.my-pnp.arm]]
+name = "from-reach"
+agent = "mddpg"
+[[scenario.my-pnp.arm]]
+name = "from-push"
+agent = "mddpg"
+"""
+
+
+def test_the_thesis_role_is_read_from_the_scenario_file_and_checked(tmp_path):
+    from modbench.errors import ModbenchError
+    from modbench.scenarios import load_scenarios
+
+    path = tmp_path / "s.toml"
+    path.write_text(
+        SCENARIO_FILE.replace(
+            "THESIS", '{ scenario = 1, from_reach = "from-reach", from_other = "from-push" }'
+        )
+    )
+    assert load_scenarios(path)["my-pnp"].thesis == ThesisRole(1, "from-reach", "from-push")
+    for bad, message in (
+        ('{ scenario = 3, from_reach = "from-reach", from_other = "from-push" }', "Scenarios 1 and 2"),
+        ('{ scenario = 1, from_reach = "nobody", from_other = "from-push" }', "'nobody' is not an arm"),
+        ('{ scenario = 1, from_reach = "from-reach", from_other = "from-push", year = 2020 }', "year"),
+        ('"Scenario 1"', "must be a table"),
+    ):
+        path.write_text(SCENARIO_FILE.replace("THESIS", bad))
+        with pytest.raises(ModbenchError, match=message):
+            load_scenarios(path)
+
+
+def test_the_shipped_thesis_scenarios_declare_their_roles_and_the_manifest_records_them():
+    from modbench.matrix import scenario_matrix
+    from modbench.scenarios import load_scenarios
+
+    shipped = load_scenarios()
+    assert (
+        shipped["thesis-s1"].thesis == ROLES["thesis-s1"]
+        and shipped["thesis-s2"].thesis == ROLES["thesis-s2"]
+    )
+    assert shipped["toy-push"].thesis is None
+    manifest = scenario_matrix("thesis-s2", [0], {"epochs": 1}).manifest()
+    assert manifest["scenarios"][0]["thesis"] == {"scenario": 2, "from_reach": "mddpg-from-reach",
+                                                  "from_other": "mddpg-from-pnp"}  # fmt: skip
