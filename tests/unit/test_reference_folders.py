@@ -24,4 +24,5 @@ def test_every_committed_run_is_finished_and_reported(folder):
         finished_curve(run)  # sound files
     results = load_result_set(folder)
     assert sum(len(arm.seeds) for arm in results.arms.values()) == len(runs)
-    assert not results.missing
+    # a campaign committed run by run names its runs still to do; none of those is a folder here
+    assert not {m.key for m in results.missing} & {run.name for run in runs}
