@@ -331,20 +331,21 @@ def _run_with_progress(matrix: Matrix, results: Path, args: argparse.Namespace) 
     from tqdm import tqdm
 
     from modbench.runner import MatrixInterrupted, run_matrix
-    from modbench.store import CORRUPT_DIR
+    from modbench.store import CORRUPT_DIR, is_finished
 
     total = len(matrix.runs())
     seeds = list(matrix.seeds)
+    done = sum(is_finished(results / r.key) for r in matrix.runs())
     print(
         f"matrix {matrix.name}: {total} runs ({len(matrix.scenarios)} scenario(s), seeds {seeds}) "
-        f"-> {results}"
+        f"-> {results}; {done} already finished; {args.workers} worker(s), {args.backend} backend"
     )
     caps = {r.key: r.budget.epochs for r in matrix.runs()}
     with contextlib.ExitStack() as stack:
         bars: list[tqdm] = []  # opened once the results folder is locked: a refusal is one line
 
-        def start() -> None:
-            bars.append(stack.enter_context(tqdm(total=total, desc=f"{matrix.name}", unit="run")))
+        def start() -> None:  # finished runs count as done from the start
+            bars.append(stack.enter_context(tqdm(total=total, initial=done, desc=matrix.name, unit="run")))
 
         def progress(epochs: dict[str, int]) -> None:
             shown = ", ".join(f"{key.rsplit('.', 1)[0]} epoch {e}/{caps[key]}" for key, e in epochs.items())
@@ -360,7 +361,6 @@ def _run_with_progress(matrix: Matrix, results: Path, args: argparse.Namespace) 
                 bar.close()
             print(f"modbench: {interrupted}", file=sys.stderr)
             raise SystemExit(interrupted.exit_code) from None
-        bars[0].update(len(report.skipped))
     print(
         f"{len(report.finished)} run(s) finished, {len(report.skipped)} already done (skipped), "
         f"{len(report.failed)} failed, {len(report.redone_corrupt)} corrupted and redone"
@@ -390,10 +390,44 @@ def cmd_run(args: argparse.Namespace) -> int:
         else scenario_matrix(args.scenario, args.seeds, budget)
     )
     results = Path(args.results or f"results/{matrix.name}")
+    if args.dry_run:
+        _print_plan(matrix, results)
+        return 0
     report = _run_with_progress(matrix, results, args)
     if args.scenario is not None:
         _print_jumpstart(results)
     return 1 if report.failed else 0
+
+
+def _print_plan(matrix: Matrix, results: Path) -> None:
+    """``run --dry-run``: every run, what is done of it, its resolved settings, budget and estimate."""
+    from modbench.runner import plan
+
+    planned = plan(matrix, results)
+    print(f"matrix {matrix.name}: {len(planned)} runs -> {results} (dry run: nothing is trained)")
+    rows = []
+    for run in planned:
+        if run.status == "finished":
+            estimate = "-"
+        else:
+            estimate = "unknown" if run.estimate_s is None else _hours(run.estimate_s)
+        rows.append((run.spec.key, run.spec.scenario, run.spec.arm, str(run.spec.seed), run.status, estimate))
+    _table(("run", "scenario", "arm", "seed", "status", "CPU estimate to the cap"), rows)
+    for run in planned:
+        print(f"{run.spec.key}: budget {json.dumps(run.spec.budget.record(), sort_keys=True)}")
+        print(f"  settings {json.dumps(run.resolved_settings, sort_keys=True, default=str)}")
+    todo = [r for r in planned if r.status != "finished"]
+    known = [r.estimate_s for r in todo if r.estimate_s is not None]
+    unknown = len(todo) - len(known)
+    print(
+        f"{len(planned) - len(todo)} finished, {len(todo)} to do; estimated CPU {_hours(sum(known))}"
+        + (f" for {len(known)} of them ({unknown} without a finished run of their agent and task "
+           f"in {results} to estimate from)" if unknown else "")
+    )  # fmt: skip
+
+
+def _hours(seconds: float) -> str:
+    return f"{seconds / 3600:.1f} h" if seconds >= 3600 else f"{seconds / 60:.0f} min"
 
 
 def _print_jumpstart(results_root: Path) -> None:
@@ -549,8 +583,10 @@ def _budget_fields(args: argparse.Namespace) -> dict[str, Any]:
 
 def _add_runner_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument(
-        "--workers", type=_positive, default=os.cpu_count() or 1, help="worker processes (default: cores)"
-    )
+        "--workers", type=_positive, default=max(1, (os.cpu_count() or 1) - 1),
+        help=f"worker processes, one torch thread each (default: the cores but one, here "
+        f"{max(1, (os.cpu_count() or 1) - 1)})",
+    )  # fmt: skip
     p.add_argument(
         "--backend", choices=["local", "ray"], default="local",
         help="local: a process pool on this machine (default); ray: Ray tasks (local instance or --address)",
@@ -617,6 +653,11 @@ def build_parser() -> argparse.ArgumentParser:
         "the budget the flags below give; then a table of each module's epoch-0 (jumpstart) success",
     )  # fmt: skip
     p.add_argument("--seeds", type=_seed, nargs="+", default=[0], help="with --scenario: seeds (default 0)")
+    p.add_argument(
+        "--dry-run", action="store_true",
+        help="list the runs (key, status, resolved settings, budget, a CPU estimate from the finished runs "
+        "of the same agent and task) and exit without training",
+    )  # fmt: skip
     _add_runner_arguments(p)
     budget = p.add_argument_group("budget (with --scenario; a matrix file has its own [budget])")
     _add_budget_arguments(budget)

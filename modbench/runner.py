@@ -51,6 +51,7 @@ from modbench.matrix import Matrix, RunSpec
 from modbench.store import (
     CONFIG_FILE,
     CORRUPT_DIR,
+    DONE_FILE,
     ERROR_FILE,
     LOCK_FILE,
     LOG_FILE,
@@ -357,6 +358,62 @@ def pending_runs(matrix: Matrix, results: Path, report: MatrixReport) -> list[Ru
             report.reset_checkpoints.append(spec.key)
         todo.append(spec)
     return sorted(todo, key=lambda spec: spec.seed)
+
+
+@dataclass(frozen=True)
+class PlannedRun:
+    """What ``modbench run`` would do with one run of a matrix (``plan``)."""
+
+    spec: RunSpec
+    status: str  # "finished", "resumes after epoch N" or "to run"
+    resolved_settings: dict[str, Any]
+    estimate_s: float | None  # CPU seconds still to spend (None: nothing measured to estimate from)
+
+
+def plan(matrix: Matrix, results: Path) -> list[PlannedRun]:
+    """The runs of ``matrix`` in the order they would start, what is already done of each in
+    ``results``, the settings each agent resolves, and an estimate of the CPU seconds each still
+    costs: its remaining env steps at the seconds per env step that the finished runs of the same
+    agent and task in ``results`` took (evaluations included). Reads only: nothing is moved or written."""
+    from modbench.agents import make_agent
+    from modbench.checkpoint import checkpoint_epoch
+    from modbench.registry import task_spec
+
+    rates = _seconds_per_env_step(results)
+    planned = []
+    for spec in sorted(matrix.runs(), key=lambda s: s.seed):
+        done_epochs = 0
+        if is_finished(results / spec.key):
+            status, done_epochs = "finished", spec.budget.epochs
+        elif (epoch := checkpoint_epoch(results / CHECKPOINTS / spec.key)) is not None:
+            status, done_epochs = f"resumes after epoch {epoch}", epoch
+        else:
+            status = "to run"
+        steps_per_epoch = (
+            spec.budget.cycles * spec.budget.episodes_per_cycle * task_spec(spec.task).max_episode_steps
+        )
+        rate = rates.get((spec.agent, spec.task))
+        remaining = (spec.budget.epochs - done_epochs) * steps_per_epoch
+        estimate = None if rate is None else rate * remaining
+        planned.append(PlannedRun(spec, status, make_agent(spec.agent, **spec.settings).settings(), estimate))
+    return planned
+
+
+def _seconds_per_env_step(results: Path) -> dict[tuple[str, str], float]:
+    """(agent, task) -> wall seconds per env step of the finished runs in ``results`` (mean)."""
+    found: dict[tuple[str, str], list[float]] = {}
+    if not results.is_dir():
+        return {}
+    for done in results.glob(f"*/{DONE_FILE}"):
+        try:
+            rows = finished_curve(done.parent)
+            config = read_json(done.parent / CONFIG_FILE) or {}
+            key = (str(config["agent"]), str(config["task"]))
+        except (CorruptRunError, KeyError):
+            continue
+        if rows and rows[-1]["env_steps"] > 0:
+            found.setdefault(key, []).append(rows[-1]["wall_s"] / rows[-1]["env_steps"])
+    return {key: sum(v) / len(v) for key, v in found.items()}
 
 
 def _execute_on_ray(spec: RunSpec, checkpoint: Path) -> dict[str, Any]:

@@ -134,6 +134,18 @@ def test_run_scenario_is_an_in_memory_matrix_with_a_jumpstart_table(tmp_path):
     assert manifest["name"] == "toy-push" and manifest["budget"]["epochs"] == 1 and manifest["seeds"] == [0]
     again = _run(*argv)
     assert again.returncode == 0 and "0 run(s) finished, 7 already done (skipped)" in again.stdout
+    assert "7 already finished; 2 worker(s), local backend" in again.stdout
+    # a dry run of two seeds: seed 0 finished, seed 1 to run, estimated from seed 0's cost; nothing written
+    before = sorted((p.relative_to(results), p.stat().st_mtime_ns) for p in results.rglob("*"))
+    dry = _run(*argv[:4], "0", "1", *argv[5:], "--dry-run")
+    assert dry.returncode == 0, dry.stderr
+    lines = [
+        line for line in dry.stdout.splitlines() if line.startswith("toy-push.") and ": budget" not in line
+    ]
+    assert len(lines) == 14 and sum(" finished " in line for line in lines) == 7
+    assert all(" to run " in line and " min" in line for line in lines if ".seed1." in line)
+    assert "7 finished, 7 to do; estimated CPU" in dry.stdout and '"batch_size": 256' in dry.stdout
+    assert sorted((p.relative_to(results), p.stat().st_mtime_ns) for p in results.rglob("*")) == before
 
 
 @pytest.mark.parametrize(
