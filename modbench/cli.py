@@ -235,10 +235,16 @@ def cmd_similarity(args: argparse.Namespace) -> int:
 def cmd_scenarios(args: argparse.Namespace) -> int:
     from modbench.scenarios import load_scenarios
 
-    for name, scenario in load_scenarios().items():
+    found = load_scenarios(Path(args.file)) if args.file else load_scenarios()
+    for name, scenario in found.items():
         print(f"{name}: {scenario.description}")
         arms = ", ".join(f"{a.name} ({a.agent})" for a in scenario.arms)
         print(f"  target {scenario.target}; arms: {arms}")
+        if scenario.thesis is not None:
+            role = scenario.thesis
+            print(f"  the thesis' Scenario {role.scenario}: {role.from_reach}, {role.from_other}")
+    if args.file:
+        print(f"{args.file}: {len(found)} scenario(s), valid")
     return 0
 
 
@@ -730,7 +736,13 @@ def build_parser() -> argparse.ArgumentParser:
     )  # fmt: skip
     p.set_defaults(func=cmd_similarity)
 
-    p = sub.add_parser("scenarios", help="list the transfer scenarios (thesis Scenarios 1 and 2, ...)")
+    p = sub.add_parser(
+        "scenarios",
+        help="list the transfer scenarios (thesis Scenarios 1 and 2, ...), or check a file of yours",
+    )
+    p.add_argument(
+        "--file", help="a scenario file of yours (README: Scenarios of your own): list and check it"
+    )
     p.set_defaults(func=cmd_scenarios)
 
     p = sub.add_parser(

@@ -23,11 +23,14 @@ from modbench.agents import Budget
 from modbench.decompose import decomposed
 from modbench.errors import ModbenchError
 from modbench.registry import task_spec
-from modbench.scenarios import Scenario, load_scenarios
+from modbench.scenarios import Scenario, load_scenarios, parse_scenarios
 from modbench.validate import MAX_SEED, is_plain_name, refuse_unknown_keys
 
 PROFILES = Path(__file__).resolve().parent / "profiles"
-MATRIX_KEYS = {"name", "description", "scenarios", "arms", "seeds", "budget", "arm_budget", "settings"}
+MATRIX_KEYS = {
+    "name", "description", "scenarios", "scenario", "scenario_files", "arms", "seeds", "budget", "arm_budget",
+    "settings",
+}  # fmt: skip
 BUDGET_KEYS = {f.name for f in dataclasses.fields(Budget)}
 
 
@@ -164,7 +167,7 @@ def load_matrix(name_or_path: str) -> Matrix:
     except tomllib.TOMLDecodeError as error:
         raise ModbenchError(f"{path}: not valid TOML ({error})") from None
     data.setdefault("name", path.stem)
-    return matrix_from_table(data, str(path))
+    return matrix_from_table(data, str(path), base=path.parent)
 
 
 def scenario_matrix(scenario: str, seeds: list[int], budget: dict[str, Any]) -> Matrix:
@@ -175,11 +178,17 @@ def scenario_matrix(scenario: str, seeds: list[int], budget: dict[str, Any]) -> 
     )
 
 
-def matrix_from_table(data: dict[str, Any], where: str) -> Matrix:
-    """A matrix from its table (a matrix file's TOML, or one made in memory); errors name ``where``."""
+def matrix_from_table(data: dict[str, Any], where: str, base: Path | None = None) -> Matrix:
+    """A matrix from its table (a matrix file's TOML, or one made in memory); errors name ``where``.
+
+    Its scenarios are the shipped ones, those of the files ``scenario_files`` names (relative to
+    ``base``, the matrix file's folder) and its own ``[scenario.NAME]`` tables; ``scenarios`` picks
+    among them (default: the matrix's own and its files'). A name may be defined once."""
     refuse_unknown_keys(data, MATRIX_KEYS, where)
     known = load_scenarios()
-    names = data.get("scenarios", [])
+    own = _own_scenarios(data, where, base or Path.cwd(), known)
+    known = {**known, **own}
+    names = data.get("scenarios", list(own))
     if not isinstance(names, list) or not names:
         raise ModbenchError(f"{where}: scenarios must be a non-empty list; choose from: {', '.join(known)}")
     for name in names:
@@ -247,6 +256,28 @@ def matrix_from_table(data: dict[str, Any], where: str) -> Matrix:
     return Matrix(
         name, str(data.get("description", "")), scenarios, tuple(seeds), budget, arms, settings, arm_budgets,
     )  # fmt: skip
+
+
+def _own_scenarios(
+    data: dict[str, Any], where: str, base: Path, shipped: dict[str, Scenario]
+) -> dict[str, Scenario]:
+    """The scenarios a matrix brings: from its ``scenario_files`` and its ``[scenario.NAME]`` tables."""
+    files = data.get("scenario_files", [])
+    if not isinstance(files, list) or not all(isinstance(f, str) for f in files):
+        raise ModbenchError(f"{where}: scenario_files must be a list of paths (relative to the matrix file)")
+    found: dict[str, tuple[Scenario, str]] = {}
+    sources = [(str(base / f), load_scenarios(base / f)) for f in files]
+    sources.append((f"{where}: scenario", parse_scenarios(data.get("scenario", {}), where)))
+    for source, scenarios in sources:
+        for name, scenario in scenarios.items():
+            if name in shipped:
+                raise ModbenchError(
+                    f"{source}: scenario {name!r} is a shipped scenario's name; give yours another"
+                )
+            if name in found:
+                raise ModbenchError(f"{source}: scenario {name!r} is already defined in {found[name][1]}")
+            found[name] = (scenario, source)
+    return {name: scenario for name, (scenario, _) in found.items()}
 
 
 def _budget(table: Any, where: str) -> Budget:

@@ -19,7 +19,7 @@ from typing import Any
 from modbench.agents import agent_names
 from modbench.errors import ModbenchError, UnknownNameError
 from modbench.registry import task_ids
-from modbench.validate import refuse_unknown_keys
+from modbench.validate import is_plain_name, refuse_unknown_keys
 
 BUILTIN = Path(__file__).resolve().parent / "thesis.toml"
 SCENARIO_KEYS = {"description", "target", "arm", "thesis"}
@@ -78,9 +78,21 @@ def load_scenarios(path: Path | None = None) -> dict[str, Scenario]:
     except (OSError, tomllib.TOMLDecodeError) as error:
         raise ModbenchError(f"{path}: cannot read scenarios ({error})") from None
     refuse_unknown_keys(data, {"scenario"}, str(path))
+    return parse_scenarios(data.get("scenario", {}), str(path))
+
+
+def parse_scenarios(tables: Any, source: str) -> dict[str, Scenario]:
+    """The scenarios of ``tables`` (``{NAME: {description, target, arm, thesis}}``: a file's or a
+    matrix's ``[scenario.NAME]`` tables); errors name ``source`` and the key."""
+    if not isinstance(tables, dict):
+        raise ModbenchError(f"{source}: scenario must be a table of [scenario.NAME] tables")
     scenarios = {}
-    for name, table in data.get("scenario", {}).items():
-        where = f"{path}: scenario.{name}"
+    for name, table in tables.items():
+        where = f"{source}: scenario.{name}"
+        if not isinstance(table, dict):
+            raise ModbenchError(f"{where}: must be a table (description, target, [[arm]] tables)")
+        if not is_plain_name(name):
+            raise ModbenchError(f"{where}: a scenario name is a plain name (letters, digits, '_', '.', '-')")
         refuse_unknown_keys(table, SCENARIO_KEYS, where)
         target = table.get("target")
         if target not in task_ids():
