@@ -59,6 +59,7 @@ JUMPSTART_FIRST = 1  # evaluations averaged for the jumpstart (epoch 0: before a
 STOP_RULE = "stop_at_success"  # the budget key of the stop rule (modbench.agents.Budget)
 COMPARISONS = ("jumpstart", "transfer_ratio", "forward_transfer", "ttt_reduction")  # arm against arm
 TWIN_SUFFIX = "_vs_twin"  # comparisons with the arm's untransferred twin: jumpstart_vs_twin, ...
+PAIR_SUFFIX = "_vs:"  # comparisons of a declared pair: jumpstart_vs:scratch, ...
 HIGHER_IS_BETTER = (
     "asymptotic", "auc", "asymptotic_above_floor", "auc_above_floor",
     *COMPARISONS, *(f"{m}{TWIN_SUFFIX}" for m in COMPARISONS),
@@ -122,10 +123,14 @@ class ScenarioInfo:
     arms: tuple[tuple[str, str], ...]  # (arm name, agent)
     twins: dict[str, str] = field(default_factory=dict, hash=False)  # arm -> its untransferred twin arm
     thesis: ThesisRole | None = None  # the thesis scenario it stands for (``modbench.claims``)
+    declared_reference: str | None = None  # the scenario's own ``reference`` arm, if it names one
+    compare: tuple[tuple[str, str], ...] = ()  # the scenario's declared (arm, against) pairs
 
     @property
     def reference(self) -> str | None:
-        """The arm the others are compared with: the scenario's DDPG+HER arm, if it has one."""
+        """The arm the others are compared with: the one the scenario names, else its DDPG+HER arm."""
+        if self.declared_reference is not None:
+            return self.declared_reference
         return next((arm for arm, agent in self.arms if agent == REFERENCE_AGENT), None)
 
 
@@ -197,7 +202,8 @@ def load_result_set(root: Path) -> ResultSet:
             ScenarioInfo(s["name"], s.get("description", ""), s["target"],
                          tuple((a["name"], a["agent"]) for a in s["arms"]),
                          {a["name"]: a["twin"] for a in s["arms"] if a.get("twin")},
-                         ThesisRole(**s["thesis"]) if "thesis" in s else _shipped_role(s["name"]))
+                         ThesisRole(**s["thesis"]) if "thesis" in s else _shipped_role(s["name"]),
+                         s.get("reference"), tuple(tuple(p) for p in s.get("compare", [])))
             for s in manifest["scenarios"]
         ]  # fmt: skip
         name, description = manifest.get("name", root.name), manifest.get("description", "")
@@ -265,6 +271,13 @@ def _manifest_problem(manifest: Any) -> str | None:
             for a in arms
         ):
             return f"scenarios[{i}].arms must be a list of objects with the strings name and agent"
+        names = [a["name"] for a in arms]
+        if scenario.get("reference", names[0] if names else None) not in names:
+            return f"scenarios[{i}].reference must be one of its arms"
+        pairs = scenario.get("compare", [])
+        if not isinstance(pairs, list) or not all(isinstance(p, list) and len(p) == 2 and set(p) <= set(names)
+                                                  for p in pairs):  # fmt: skip
+            return f"scenarios[{i}].compare must be a list of pairs of its arms"
         thesis = scenario.get("thesis", {"scenario": 1, "from_reach": "", "from_other": ""})
         if (
             not isinstance(thesis, dict)
@@ -431,7 +444,16 @@ def metric_rows(
                     out += _comparison_rows(arm, base, quantity, threshold, "")
                 if twin is not None and _has(twin, quantity):
                     out += _comparison_rows(arm, twin, quantity, threshold, TWIN_SUFFIX)
+                for against in (b for a, b in scenario.compare if a == arm_name):
+                    other = results.arm(scenario.name, against)
+                    if other is not None and _has(other, quantity):
+                        out += _comparison_rows(arm, other, quantity, threshold, pair_suffix(against))
     return out
+
+
+def pair_suffix(against: str) -> str:
+    """The suffix of the comparisons of a declared pair (scenario key ``compare``): ``_vs:ARM``."""
+    return f"{PAIR_SUFFIX}{against}"
 
 
 def _has(arm: ArmCurves, quantity: str) -> bool:

@@ -112,7 +112,9 @@ class Matrix:
                 {"name": s.name, "description": s.description, "target": s.target,
                  "arms": [{"name": a.name, "agent": a.agent, **({"twin": a.twin} if a.twin else {})}
                           for a in s.arms if self.arms is None or a.name in self.arms],
-                 **({"thesis": s.thesis.record()} if s.thesis else {})}
+                 **({"thesis": s.thesis.record()} if s.thesis else {}),
+                 **({"reference": s.reference} if s.reference else {}),
+                 **({"compare": [list(p) for p in s.compare]} if s.compare else {})}
                 for s in self.scenarios
             ],
             "runs": [{"key": r.key, "scenario": r.scenario, "arm": r.arm, "seed": r.seed}

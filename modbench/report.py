@@ -43,6 +43,7 @@ from modbench.analysis import (
     handover_rows,
     load_result_set,
     metric_rows,
+    pair_suffix,
 )
 from modbench.claims import Claim, thesis_claims
 from modbench.errors import ModbenchError
@@ -225,8 +226,9 @@ def _table_row(
 
 
 def _metric_tables(results: ResultSet, rows: list[MetricRow], scenario: ScenarioInfo) -> dict[str, Any]:
-    """The scenario's three tables: each arm's own metrics, against DDPG+HER, against its twin."""
-    own, reference, twin = [], [], []
+    """The scenario's tables: each arm's own metrics, against the reference arm (DDPG+HER unless the
+    scenario names another), against its twin, and the pairs the scenario declares (``compare``)."""
+    own, reference, twin, pairs = [], [], [], []
     arm_metrics = [m for m, _ in ARM_COLUMNS]
     comparisons = [m for m, _ in COMPARISON_COLUMNS]
     twin_metrics = [f"{m}{TWIN_SUFFIX}" for m in comparisons]
@@ -250,7 +252,11 @@ def _metric_tables(results: ResultSet, rows: list[MetricRow], scenario: Scenario
             if any(m in by_metric for m in twin_metrics):
                 against = by_metric[next(m for m in twin_metrics if m in by_metric)].against
                 twin.append(_table_row(results, arm, quantity, by_metric, twin_metrics, twin=against))
-    return {"own": own, "reference": reference, "twin": twin}
+            for against in (b for a, b in scenario.compare if a == arm_name):
+                pair_metrics = [f"{m}{pair_suffix(against)}" for m in comparisons]
+                if any(m in by_metric for m in pair_metrics):
+                    pairs.append(_table_row(results, arm, quantity, by_metric, pair_metrics, twin=against))
+    return {"own": own, "reference": reference, "twin": twin, "pairs": pairs}
 
 
 def _floor_text(floor: Floor | None) -> str:
@@ -307,6 +313,7 @@ def _context(
                 "description": scenario.description,
                 "target": scenario.target,
                 "reference": scenario.reference or "none (no DDPG+HER arm: no transfer metrics)",
+                "reference_kind": "the reference arm" if scenario.declared_reference else "DDPG+HER",
                 "twins": scenario.twins,
                 "floor": _floor_text(floor),
                 "curves": plots.scenario_curves(results, scenario.name, present, value) if present else None,

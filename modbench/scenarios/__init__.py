@@ -22,7 +22,7 @@ from modbench.registry import task_ids
 from modbench.validate import is_plain_name, refuse_unknown_keys
 
 BUILTIN = Path(__file__).resolve().parent / "thesis.toml"
-SCENARIO_KEYS = {"description", "target", "arm", "thesis"}
+SCENARIO_KEYS = {"description", "target", "arm", "thesis", "reference", "compare"}
 THESIS_KEYS = {"scenario", "from_reach", "from_other"}
 ARM_KEYS = {"name", "agent", "settings", "twin"}
 
@@ -55,6 +55,8 @@ class Scenario:
     target: str
     arms: tuple[Arm, ...]
     thesis: ThesisRole | None = None
+    reference: str | None = None  # the arm every other is compared with (None: its DDPG+HER arm)
+    compare: tuple[tuple[str, str], ...] = ()  # more (arm, against) pairs the report compares
 
     def arm(self, name: str) -> Arm:
         for arm in self.arms:
@@ -122,8 +124,29 @@ def parse_scenarios(tables: Any, source: str) -> dict[str, Scenario]:
                     f"{where}.arm[{i}].twin: {arm.twin!r} is not another arm of the scenario; arms: {names}"
                 )
         thesis = _thesis_role(table.get("thesis"), names, f"{where}.thesis")
-        scenarios[name] = Scenario(name, str(table.get("description", "")), target, tuple(arms), thesis)
+        reference = table.get("reference")
+        if reference is not None and reference not in names:
+            raise ModbenchError(
+                f"{where}.reference: {reference!r} is not an arm of the scenario; arms: {names}"
+            )
+        compare = _pairs(table.get("compare", []), names, f"{where}.compare")
+        scenarios[name] = Scenario(
+            name, str(table.get("description", "")), target, tuple(arms), thesis, reference, compare
+        )
     return scenarios
+
+
+def _pairs(value: Any, arms: list[str], where: str) -> tuple[tuple[str, str], ...]:
+    """``compare = [["from-source", "scratch"], ...]``: pairs of two different arms of the scenario."""
+    if not isinstance(value, list) or not all(isinstance(p, list) and len(p) == 2 for p in value):
+        raise ModbenchError(
+            f'{where}: must be a list of [ARM, AGAINST] pairs, e.g. [["from-reach", "scratch"]]'
+        )
+    for pair in value:
+        unknown = [a for a in pair if a not in arms]
+        if unknown or pair[0] == pair[1]:
+            raise ModbenchError(f"{where}: {pair} must name two different arms of the scenario; arms: {arms}")
+    return tuple((a, b) for a, b in value)
 
 
 def _thesis_role(table: Any, arms: list[str], where: str) -> ThesisRole | None:

@@ -237,3 +237,18 @@ def test_handover_rows_read_the_handover_rate_and_side_of_each_module(tmp_path):
     # the last 3 evaluations: seed 0 (0.4 + 0.5 + 0.6) / 3 = 0.5, seed 1 0.7
     assert row.behind_last == pytest.approx((0.6, 0.5, 0.7))
     assert row.handover_last[0] == pytest.approx((0.9 + 1.0) / 2)
+
+
+def test_a_declared_reference_and_declared_pairs_are_compared(tmp_path):
+    root = write_results(tmp_path / "results")
+    manifest = json.loads((root / MATRIX_FILE).read_text())
+    manifest["scenarios"][0]["reference"] = "mddpg-scratch"
+    manifest["scenarios"][0]["compare"] = [["mddpg-from-reach", "finetune"]]
+    write_json(root / MATRIX_FILE, manifest)
+    rows = metric_rows(load_result_set(root))
+    # every comparison without a suffix is now against the declared reference, not DDPG+HER
+    assert {r.against for r in rows if r.metric == "jumpstart"} == {"mddpg-scratch"}
+    pair = find_row(rows, "toy-push", "mddpg-from-reach", "task", "jumpstart_vs:finetune")
+    # epoch 0: (0.3 + 0.1 + 0.2) / 3 - (0.3 + 0.2 + 0.1) / 3
+    assert pair is not None and pair.against == "finetune" and pair.value == pytest.approx(0.0)
+    assert find_row(rows, "toy-push", "finetune", "task", "jumpstart_vs:mddpg-from-reach") is None  # one way

@@ -11,6 +11,7 @@ OWN = """
 [scenario.toy-reach-to-push]
 description = "ToyPush, its reach module from ToyReach, against the same M-DDPG from scratch and DDPG+HER"
 target = "modbench/ToyPush-v0"
+compare = [["from-reach", "scratch"], ["scratch", "from-reach"]]
 
 [[scenario.toy-reach-to-push.arm]]
 name = "from-reach"
@@ -66,6 +67,12 @@ def test_an_own_scenario_runs_outside_the_repository_and_is_reported_against_its
     ]
     assert twin_rows and {r["against"] for r in twin_rows} == {"scratch"}
     assert metrics["claims"] == []  # not a thesis scenario: no thesis claims
+    pairs = {
+        (r["arm"], r["against"]) for r in metrics["rows"] if r["metric"] == "jumpstart_vs:" + r["against"]
+    }
+    assert pairs == {("from-reach", "scratch"), ("scratch", "from-reach")}  # the declared pairs, both ways
+    html = (tmp_path / "results" / "my-study" / "report.html").read_text()
+    assert "The pairs the scenario declares" in html
 
 
 @pytest.mark.parametrize(
@@ -81,6 +88,21 @@ def test_an_own_scenario_runs_outside_the_repository_and_is_reported_against_its
         ('scenario_files = ["nowhere.toml"]\n', OWN, "nowhere.toml: cannot read scenarios"),
         ('scenario_files = "mine.toml"\n', OWN, "scenario_files must be a list"),
         ('scenarios = ["toy-reach-to-pull"]\n', OWN, "unknown scenario 'toy-reach-to-pull'"),
+        (
+            "",
+            OWN.replace('["scratch", "from-reach"]', '["scratch", "nobody"]'),
+            "must name two different arms",
+        ),
+        (
+            "",
+            OWN.replace("compare = [", 'reference = "nobody"\ncompare = ['),
+            "reference: 'nobody' is not an arm",
+        ),
+        (
+            "",
+            OWN.replace('compare = [["from-reach", "scratch"], ', 'compare = ["from-reach", '),
+            "[ARM, AGAINST] pairs",
+        ),
     ],
 )
 def test_bad_own_scenarios_are_one_line_and_exit_2(tmp_path, top, scenarios, message):
