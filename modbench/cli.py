@@ -459,7 +459,7 @@ def _print_jumpstart(results_root: Path) -> None:
 
 
 def cmd_report(args: argparse.Namespace) -> int:
-    from modbench.report import build_report
+    from modbench.reporting import build_report
 
     outputs = build_report(Path(args.results), Path(args.out) if args.out else None)
     print(f"report: {outputs.html}\nreport: {outputs.pdf}\nmetrics: {outputs.metrics}")

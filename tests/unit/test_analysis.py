@@ -183,7 +183,7 @@ def test_one_seed_rows_have_no_interval(tmp_path):
 
 
 def test_report_shows_floor_twins_and_interval_kinds(tmp_path, monkeypatch):
-    from modbench.report import build_report
+    from modbench.reporting import build_report
 
     root = write_results(tmp_path / "results")
     out = build_report(root, tmp_path / "report")
