@@ -89,6 +89,12 @@ def _group(pgid: int) -> set[int]:
     return _processes(3, pgid)
 
 
+def _run_command(matrix_file: Path, results: Path, *extra: str) -> list[str]:
+    """``modbench run`` of the test matrix into ``results`` with two workers."""
+    run = ["run", str(matrix_file), "--results", str(results), "--workers", "2", *extra]
+    return [sys.executable, "-m", "modbench", *run]
+
+
 def _start(command: list[str]) -> subprocess.Popen[str]:
     """``command`` in a session of its own, as from a terminal (SIGINT at its default)."""
     return subprocess.Popen(
@@ -125,8 +131,7 @@ def test_a_signal_stops_the_matrix_at_once_and_a_rerun_finishes_it(
     matrix_file, reference, tmp_path, signum, whole_group, code
 ):
     results = tmp_path / "results"
-    command = [sys.executable, "-m", "modbench", "run", str(matrix_file), "--results", str(results)]
-    command += ["--workers", "2"]
+    command = _run_command(matrix_file, results)
     process = _start(command)
     children: set[int] = set()
     try:
@@ -193,8 +198,7 @@ def test_sigkill_of_the_driver_ends_its_workers_and_a_rerun_finishes_the_matrix(
     """A driver killed outright (SIGKILL: no handler runs) takes its workers with it; the rerun
     resumes from the checkpoints they left and ends with the uninterrupted curves."""
     results = tmp_path / "results"
-    command = [sys.executable, "-m", "modbench", "run", str(matrix_file), "--results", str(results)]
-    command += ["--workers", "2"]
+    command = _run_command(matrix_file, results)
     process = _start(command)
     children: set[int] = set()
     try:
@@ -218,8 +222,7 @@ def test_sigkill_of_the_driver_ends_its_workers_and_a_rerun_finishes_the_matrix(
 
 def test_sigterm_stops_a_matrix_on_the_ray_backend_too(matrix_file, tmp_path):
     results = tmp_path / "results"
-    command = [sys.executable, "-m", "modbench", "run", str(matrix_file), "--results", str(results)]
-    command += ["--workers", "2", "--backend", "ray"]
+    command = _run_command(matrix_file, results, "--backend", "ray")
     process = _start(command)
     members: set[int] = set()
     try:
