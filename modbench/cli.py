@@ -202,7 +202,7 @@ def cmd_repo_rm(args: argparse.Namespace) -> int:
 
 def cmd_similarity(args: argparse.Namespace) -> int:
     from modbench.features import FeatureLayout
-    from modbench.similarity import probe_success, rank
+    from modbench.similarity import probe_success, probed_ranking, rank
 
     spec = task_spec(args.task)
     repository = _repository(args)
@@ -217,18 +217,20 @@ def cmd_similarity(args: argparse.Namespace) -> int:
         if not matches:
             print("  no stored module of another task")
             continue
+        if args.probe:  # every match, those only force would accept from a partial copy (as force would)
+            successes = [
+                probe_success(spec.id, module.name, repository.load(m.descriptor.id), args.probe,
+                              partial=not m.compatible)
+                for m in matches
+            ]  # fmt: skip
+            matches = probed_ranking(matches, successes)
         rows = []
         for m in matches:
-            probe = ""
-            if args.probe and m.compatible:
-                stored_module = repository.load(m.descriptor.id)
-                probe = f"{probe_success(spec.id, module.name, stored_module, args.probe):.2f}"
-            verdict = "compatible" if m.compatible else "incompatible: " + "; ".join(m.problems)
+            probe = "" if m.probe_success is None else f"{m.probe_success:.2f}"
+            verdict = "compatible" if m.compatible else "with force only: " + "; ".join(m.problems)
             rows.append((f"{m.score:.3f}", probe, m.descriptor.id, m.descriptor.skill, verdict))
-        _table(
-            ("similarity", f"probe ({args.probe} ep.)" if args.probe else "", "stored module", "skill", ""),
-            rows,
-        )
+        score = "mean of similarity and probe" if args.probe else "similarity"
+        _table((score, f"probe ({args.probe} ep.)" if args.probe else "", "stored module", "skill", ""), rows)
     return 0
 
 

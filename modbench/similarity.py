@@ -2,13 +2,13 @@
 
 The descriptor score compares what the thesis' binary "similar" test leaves open: the skill,
 the observed canonical features, the sub-goal and achieved-goal kinds, the simulator and the
-robot, each with a weight (``WEIGHTS``). An optional probe adds the zero-shot success of the
-stored actor on the target module.
+robot, each with a weight (``WEIGHTS``). An optional probe measures the zero-shot success of the
+stored actor on the target module; a probed ranking sorts by the mean of the two (``with_probe``).
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 from modbench.repository import ModuleDescriptor, StoredModule
@@ -78,13 +78,27 @@ def rank(
     return sorted(matches, key=lambda m: (-m.score, m.descriptor.id))
 
 
+def with_probe(match: Match, success: float) -> Match:
+    """``match`` with the probe folded in: its score becomes the mean of the descriptor similarity
+    and the zero-shot success (what ``rank`` sorts a probed list by)."""
+    return replace(match, score=(match.score + success) / 2, probe_success=success)
+
+
+def probed_ranking(matches: list[Match], successes: list[float]) -> list[Match]:
+    """``matches`` with their probes folded in (``with_probe``), most similar first."""
+    folded = [with_probe(m, s) for m, s in zip(matches, successes, strict=True)]
+    return sorted(folded, key=lambda m: (-m.score, m.descriptor.id))
+
+
 def probe_success(
-    task_id: str, module_name: str, stored: StoredModule, episodes: int, seed: int = 0
+    task_id: str, module_name: str, stored: StoredModule, episodes: int, seed: int = 0, partial: bool = False
 ) -> float:
     """Zero-shot success of a stored module's actor on one module of a task, over ``episodes`` episodes.
 
     Modules before the probed one are driven by the sub-goal-seeking script of ``check_task``
-    (so that the probed module gets control in its usual states); later modules stay still.
+    (so that the probed module gets control in its usual states); later modules stay still. With
+    ``partial`` the parameters whose shapes fit are copied and the others stay as initialized:
+    what ``force`` would start the module from.
     """
     import numpy as np
 
@@ -102,7 +116,7 @@ def probe_success(
     learner = DDPGLearner(
         view.obs_dim, view.goal_dim, 4, spec.max_episode_steps, view.compute_reward, config, seed
     )
-    load_learner_tensors(learner, stored.tensors)
+    load_learner_tensors(learner, stored.tensors, partial=partial)
 
     class ProbeController:
         learners: list[Any] = []

@@ -54,7 +54,19 @@ def test_similarity_ranks_stored_modules_for_each_module(repo):
     reach_part = out.split("module 'push'")[0]
     assert "ToyReach-v0.reach.seed0" in reach_part and "compatible" in reach_part
     assert "ToyPush-v0.reach_object" not in reach_part  # a task never transfers from itself
-    assert "incompatible: skill 'reach' is not 'push'" in out.split("module 'push'")[1]
+    assert "with force only: skill 'reach' is not 'push'" in out.split("module 'push'")[1]
+    assert "mean of similarity and probe" in out  # the probe is folded into the ranking
+
+
+def test_a_probed_ranking_sorts_by_the_mean_of_similarity_and_probe(repo):
+    from modbench.repository import ModuleRepository
+    from modbench.similarity import Match, probed_ranking
+
+    first, second = ModuleRepository(repo).descriptors()[:2]  # two stored modules
+    # the first is more similar by its descriptor, but only the second's actor succeeds zero-shot
+    ranked = probed_ranking([Match(first, 0.9, ()), Match(second, 0.6, ())], [0.0, 1.0])
+    assert [m.descriptor.id for m in ranked] == [second.id, first.id]
+    assert [m.score for m in ranked] == [0.8, 0.45] and [m.probe_success for m in ranked] == [1.0, 0.0]
 
 
 @pytest.mark.parametrize("entry_id", ["..", ".", ".hidden", "../inner"])
