@@ -114,7 +114,7 @@ class MDDPGAgent:
         transfer: str = "hard",
         sources: dict[str, str] | None = None,
         repo: str | None = None,
-        force: bool = False,
+        force: bool | list[str] = False,
         soft_k: int = 2,
         soft_method: str = "distill",
         save_to: str | None = None,
@@ -129,7 +129,8 @@ class MDDPGAgent:
             checked(repo, str | None, "mddpg: repo"),
             checked(save_to, str | None, "mddpg: save_to"),
         )
-        force, soft_k = checked(force, bool, "mddpg: force"), checked(soft_k, int, "mddpg: soft_k")
+        force = checked(force, bool | list[str], "mddpg: force")
+        soft_k = checked(soft_k, int, "mddpg: soft_k")
         decomposition = checked(decomposition, str, "mddpg: decomposition")
         frozen = checked(frozen, list[str] | None, "mddpg: frozen")
         if transfer not in TRANSFER_MODES:
@@ -225,37 +226,45 @@ class MDDPGAgent:
                 )
             best = max(named, key=lambda m: (m.descriptor.final_success, -m.descriptor.seed))
             self._refuse_unless_forced(name, best)
-            skipped = self._copy(learner, repository, [(best, 1.0)])
+            skipped = self._copy(learner, repository, [(best, 1.0)], self.forced(name))
             return TransferChoice(name, "source", ((best.descriptor.id, 1.0),), best.score, skipped)
-        usable = [m for m in matches if m.compatible or self.force]
+        usable = [m for m in matches if m.compatible or self.forced(name)]
         if not usable:
             return TransferChoice(name, "none")
         chosen = usable[:1] if self.transfer == "hard" else usable[: self.soft_k]
         weighted = [(m, m.score) for m in chosen]
-        skipped = self._copy(learner, repository, weighted)
+        skipped = self._copy(learner, repository, weighted, self.forced(name))
         ids = tuple((m.descriptor.id, round(w / sum(x for _, x in weighted), 6)) for m, w in weighted)
         mode = self.transfer if self.transfer == "hard" or len(chosen) == 1 else f"soft-{self.soft_method}"
         return TransferChoice(name, mode, ids, chosen[0].score, skipped)
 
+    def forced(self, module: str) -> bool:
+        """Whether ``force`` applies to ``module``: ``force = true`` (every module) or a list naming it."""
+        return self.force is True or (isinstance(self.force, list) and module in self.force)
+
     def _refuse_unless_forced(self, module: str, match: Match) -> None:
-        if match.problems and not self.force:
+        if match.problems and not self.forced(module):
             raise RepositoryError(
                 f"mddpg: cannot initialize {module!r} from {match.descriptor.ref}: "
                 f"{'; '.join(match.problems)} "
-                "(set force=true to copy the parameters whose shapes fit)"
+                f'(set force=true, or force=["{module}"], to copy the parameters whose shapes fit)'
             )
 
     def _copy(
-        self, learner: DDPGLearner, repository: ModuleRepository, weighted: list[tuple[Match, float]]
+        self,
+        learner: DDPGLearner,
+        repository: ModuleRepository,
+        weighted: list[tuple[Match, float]],
+        partial: bool,
     ) -> tuple[str, ...]:
         loaded = [repository.load(m.descriptor.id).tensors for m, _ in weighted]
         if len(loaded) == 1:
-            return tuple(load_learner_tensors(learner, loaded[0], partial=self.force))
+            return tuple(load_learner_tensors(learner, loaded[0], partial=partial))
         weights = [w for _, w in weighted]
         if self.soft_method == "distill" and not any(m.problems for m, _ in weighted):
             distill_tensors(learner, loaded, weights)
             return ()
-        return tuple(load_learner_tensors(learner, average_tensors(loaded, weights), partial=self.force))
+        return tuple(load_learner_tensors(learner, average_tensors(loaded, weights), partial=partial))
 
     def train(
         self,
@@ -266,11 +275,16 @@ class MDDPGAgent:
         checkpoint: Path | None = None,
     ) -> list[EvalPoint]:
         spec = decomposed(task_spec(task_id), self.decomposition)
-        unknown = sorted(set(self.frozen) - set(spec.module_names))
-        if unknown:
-            raise ModbenchError(
-                f"mddpg: frozen names unknown module(s) {unknown} of {spec.id}: {list(spec.module_names)}"
-            )
+        for setting, names in (
+            ("frozen", self.frozen),
+            ("force", self.force if isinstance(self.force, list) else []),
+        ):
+            unknown = sorted(set(names) - set(spec.module_names))
+            if unknown:
+                raise ModbenchError(
+                    f"mddpg: {setting} names unknown module(s) {unknown} of {spec.id}: "
+                    f"{list(spec.module_names)}"
+                )
         composer = Composer(spec)
         views = composer.views
         learners = [

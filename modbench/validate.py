@@ -45,7 +45,9 @@ def _describe(hint: Any) -> str:
     if origin in (typing.Union, types.UnionType):
         return " or ".join(_describe(a) for a in typing.get_args(hint))
     if origin in (tuple, list):
-        return f"a list of {_describe(typing.get_args(hint)[0])}s"
+        item = typing.get_args(hint)[0]
+        plural = {int: "integers", float: "numbers", bool: "booleans", str: "strings"}
+        return f"a list of {plural.get(item) or _describe(item)}"
     if origin is dict:
         key, value = typing.get_args(hint)
         return f"a table of {_describe(key)} -> {_describe(value)}"

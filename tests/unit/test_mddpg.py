@@ -158,6 +158,23 @@ def test_incompatible_source_is_refused_unless_forced(toy_repo):
     assert push["mode"] == "source" and "actor.0.weight" in push["skipped"]  # input layer: 15 vs 6 inputs
 
 
+def test_force_can_name_the_modules_it_applies_to(toy_repo):
+    sources = {"push": "modbench/ToyReach-v0:reach"}
+    only_reach = make_agent(
+        "mddpg", transfer="none", sources=sources, repo=str(toy_repo), force=["reach_object"], **SMALL_NETS
+    )
+    with pytest.raises(RepositoryError, match=r'force=\["push"\]'):  # forcing another module does not help
+        only_reach.train("modbench/ToyPush-v0", Budget(epochs=0, test_episodes=1), seed=0)
+    push_only = make_agent(
+        "mddpg", transfer="none", sources=sources, repo=str(toy_repo), force=["push"], **SMALL_NETS
+    )
+    push_only.train("modbench/ToyPush-v0", Budget(epochs=0, test_episodes=1), seed=0)
+    push = next(c for c in push_only.run_info()["transfer"] if c["module"] == "push")
+    assert push["mode"] == "source" and "actor.0.weight" in push["skipped"]
+    with pytest.raises(ModbenchError, match=r"force names unknown module\(s\) \['pull'\]"):
+        make_agent("mddpg", force=["pull"], **SMALL_NETS).train("modbench/ToyPush-v0", TINY, seed=0)
+
+
 def test_unknown_source_and_mode_are_refused(toy_repo):
     with pytest.raises(ModbenchError, match="unknown transfer"):
         make_agent("mddpg", transfer="sideways")

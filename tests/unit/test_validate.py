@@ -41,7 +41,7 @@ def test_configs_budgets_and_agents_check_their_types():
         Budget(epochs=True)
     with pytest.raises(ModbenchError, match="budget: stop_at_success: expected a number or none, got '0.6'"):
         Budget(stop_at_success="0.6")  # type: ignore[arg-type]
-    with pytest.raises(ModbenchError, match="mddpg: force: expected true or false, got 'no'"):
+    with pytest.raises(ModbenchError, match="force: expected true or false or a list of strings, got 'no'"):
         make_agent("mddpg", force="no")
     for device in ("bogus", 7, "cpu:1", "cuda:x"):
         with pytest.raises(ModbenchError, match="device"):
