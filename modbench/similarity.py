@@ -1,20 +1,84 @@
 """How similar a stored module is to a module of a new task, and whether its weights fit.
 
-The descriptor score compares what the thesis' binary "similar" test leaves open: the skill,
-the observed canonical features, the sub-goal and achieved-goal kinds, the simulator and the
-robot, each with a weight (``WEIGHTS``). An optional probe measures the zero-shot success of the
-stored actor on the target module; a probed ranking sorts by the mean of the two (``with_probe``).
+The descriptor score compares what the thesis' binary "similar" test leaves open: the simulator,
+the skill (graded: ``skills.toml`` beside this module declares how related two skills are), the
+observed canonical features, the sub-goal and achieved-goal kinds and the robot, each with a
+weight (``WEIGHTS``). The simulator's weight is larger than all the others together: a module
+learned in another simulator (whose features have other frames, scales and dynamics) always ranks
+below every module of the target's own simulator. An optional probe measures the zero-shot success
+of the stored actor on the target module; a probed ranking sorts by the mean of the two
+(``with_probe``).
 """
 
 from __future__ import annotations
 
+import functools
+import tomllib
 from dataclasses import dataclass, replace
+from pathlib import Path
 from typing import Any
 
+from modbench.errors import SpecError
 from modbench.repository import ModuleDescriptor, StoredModule
 from modbench.spec import ModuleSpec, TaskSpec
+from modbench.validate import refuse_unknown_keys
 
-WEIGHTS = {"skill": 0.4, "features": 0.2, "subgoal": 0.15, "achieved": 0.1, "simulator": 0.1, "robot": 0.05}
+WEIGHTS = {
+    "simulator": 0.55, "skill": 0.2, "features": 0.1, "subgoal": 0.075, "achieved": 0.05, "robot": 0.025,
+}  # fmt: skip
+assert WEIGHTS["simulator"] > sum(WEIGHTS.values()) - WEIGHTS["simulator"]
+
+#: The shipped graded relatedness of skills.
+SKILLS_FILE = Path(__file__).resolve().with_name("skills.toml")
+
+
+@dataclass(frozen=True)
+class SkillRelatedness:
+    """How related two skills are, in [0, 1]: 1 for a skill and itself, 0 for a pair not declared."""
+
+    pairs: dict[frozenset[str], float]
+
+    def __call__(self, a: str, b: str) -> float:
+        return 1.0 if a == b else self.pairs.get(frozenset((a, b)), 0.0)
+
+
+def load_skill_relatedness(path: Path) -> SkillRelatedness:
+    """The ``[[related]]`` tables of ``path`` (schema: ``skills.toml``), checked; errors name the table."""
+    try:
+        data = tomllib.loads(path.read_text(encoding="utf-8"))
+    except OSError as error:
+        raise SpecError(f"{path}: cannot read the skill file ({error.strerror or error})") from None
+    except tomllib.TOMLDecodeError as error:
+        raise SpecError(f"{path}: not valid TOML ({error})") from None
+    refuse_unknown_keys(data, {"related"}, str(path), SpecError)
+    tables = data.get("related", [])
+    if not isinstance(tables, list):
+        raise SpecError(f"{path}: related must be [[related]] tables")
+    pairs: dict[frozenset[str], float] = {}
+    for i, table in enumerate(tables):
+        where = f"{path}: related[{i}]"
+        if not isinstance(table, dict):
+            raise SpecError(f"{where}: must be a table")
+        refuse_unknown_keys(table, {"skills", "relatedness"}, where, SpecError)
+        skills, value = table.get("skills"), table.get("relatedness")
+        if not (
+            isinstance(skills, list) and len(skills) == 2 and all(isinstance(s, str) and s for s in skills)
+        ):
+            raise SpecError(f"{where}: skills must be a list of two skill names, got {skills!r}")
+        if skills[0] == skills[1]:
+            raise SpecError(f"{where}: skills names {skills[0]!r} twice (a skill is always 1.0 to itself)")
+        if isinstance(value, bool) or not isinstance(value, int | float) or not 0 <= value <= 1:
+            raise SpecError(f"{where}: relatedness must be a number in [0, 1], got {value!r}")
+        pair = frozenset(skills)
+        if pair in pairs:
+            raise SpecError(f"{where}: the pair {sorted(pair)} is declared twice")
+        pairs[pair] = float(value)
+    return SkillRelatedness(pairs)
+
+
+@functools.cache
+def shipped_relatedness() -> SkillRelatedness:
+    return load_skill_relatedness(SKILLS_FILE)
 
 
 @dataclass(frozen=True)
@@ -29,11 +93,15 @@ class Match:
         return not self.problems
 
 
-def descriptor_similarity(task: TaskSpec, module: ModuleSpec, stored: ModuleDescriptor) -> float:
+def descriptor_similarity(
+    task: TaskSpec, module: ModuleSpec, stored: ModuleDescriptor, skills: SkillRelatedness | None = None
+) -> float:
+    """The weighted sum of ``WEIGHTS``' parts, in [0, 1]; ``skills`` defaults to the shipped relatedness."""
     target_features, stored_features = set(module.features), set(stored.features)
     jaccard = len(target_features & stored_features) / max(1, len(target_features | stored_features))
     parts = {
-        "skill": float(module.skill == stored.skill),
+        "simulator": float(task.simulator == stored.simulator),
+        "skill": (skills or shipped_relatedness())(module.skill, stored.skill),
         "features": jaccard,
         # the same sub-goal met the same way; half as similar when only the sub-goal agrees
         "subgoal": float(module.subgoal == stored.subgoal)
@@ -43,7 +111,6 @@ def descriptor_similarity(task: TaskSpec, module: ModuleSpec, stored: ModuleDesc
             else 0.5
         ),
         "achieved": float(module.achieved == stored.achieved),
-        "simulator": float(task.simulator == stored.simulator),
         "robot": float(task.robot == stored.robot),
     }
     return sum(WEIGHTS[k] * v for k, v in parts.items())
