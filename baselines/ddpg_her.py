@@ -24,6 +24,8 @@ from modbench.validate import checked
 
 
 class MonolithicController:
+    observe = "task"  # how its policy sees the task (modbench.policies)
+
     def __init__(self, learner: DDPGLearner) -> None:
         self.learners = [learner]
 

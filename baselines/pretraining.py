@@ -32,26 +32,27 @@ import numpy as np
 from modbench.agents import Budget, EvalPoint, OnEpoch
 from modbench.ddpg import DDPGConfig, DDPGLearner
 from modbench.errors import ModbenchError
-from modbench.features import ACTION_DIM, CANONICAL_FEATURES, FeatureLayout
+from modbench.features import ACTION_DIM, CANONICAL_LAYOUT, embed_canonical
 from modbench.modules import Composer
 from modbench.registry import make_task, task_spec
 from modbench.replay import Segment
 from modbench.spec import TaskSpec
 from modbench.training import Episode, evaluate, run_episode, train_loop
 
-CANONICAL = FeatureLayout(tuple(f.name for f in CANONICAL_FEATURES))
-CANONICAL_DIM = CANONICAL.size  # 25
+CANONICAL_DIM = CANONICAL_LAYOUT.size  # 25
 GOAL_DIM = 3
 
 
 def canonical_columns(spec: TaskSpec) -> np.ndarray:
     """The canonical columns of ``spec``'s observation, in its order: ``(obs_dim,)`` indices < 25."""
-    return CANONICAL.indices(spec.features)
+    return CANONICAL_LAYOUT.indices(spec.features)
 
 
 class CanonicalController:
     """Acts with one learner on the canonical embedding of a task's observation; stores whole
     episodes (monolithic, as ``ddpg_her``)."""
+
+    observe = "canonical"  # how its policy sees the task (modbench.policies)
 
     def __init__(self, learner: DDPGLearner, spec: TaskSpec) -> None:
         self.learners = [learner]
@@ -59,9 +60,7 @@ class CanonicalController:
 
     def embed(self, observation: np.ndarray) -> np.ndarray:
         """``(..., obs_dim) -> (..., 25)``: the task's features in their canonical columns, else 0."""
-        out = np.zeros((*observation.shape[:-1], CANONICAL_DIM), dtype=np.float32)
-        out[..., self.columns] = observation
-        return out
+        return embed_canonical(observation, self.columns)
 
     def act(self, obs: dict[str, np.ndarray], active: int, rng: np.random.Generator | None) -> np.ndarray:
         return self.learners[0].policy.act(self.embed(obs["observation"]), obs["desired_goal"], rng)

@@ -30,17 +30,12 @@ from modbench.training import eval_seed, evaluate
 class _PredictController:
     """Lets the shared evaluation drive an SB3 model."""
 
-    learners: list[Any] = []
-
     def __init__(self, model: Any) -> None:
         self.model = model
 
     def act(self, obs: dict[str, np.ndarray], active: int, rng: np.random.Generator | None) -> np.ndarray:
         action, _ = self.model.predict(obs, deterministic=True)
         return np.asarray(action, dtype=np.float32)
-
-    def segments(self, episode: Any) -> list[Any]:
-        return []
 
 
 class SB3DDPGHerAgent:

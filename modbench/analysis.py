@@ -89,6 +89,7 @@ class ArmCurves:
     #: module name -> (n_runs, n_points) fraction of test episodes it handed over from behind the
     #: object (``behind/<module>`` columns; modules of tasks with an object, runs that record it)
     behind: dict[str, np.ndarray] = field(default_factory=dict)
+    run_dirs: tuple[Path, ...] = ()  # the runs' folders, in seed order
 
     def quantity(self, name: str) -> np.ndarray:
         """``(n_runs, n_points)`` curves of ``name`` for curve-shape metrics (stopped runs carried on)."""
@@ -183,7 +184,7 @@ def load_result_set(root: Path) -> ResultSet:
             else:
                 info = read_json(run_dir / RUN_INFO_FILE) or {}
                 pretraining = int((info.get("pretraining") or {}).get("env_steps_total", 0))
-                finished = _FinishedRun(int(run["seed"]), config, rows, pretraining)
+                finished = _FinishedRun(int(run["seed"]), config, rows, pretraining, run_dir)
                 runs.setdefault((run["scenario"], run["arm"]), []).append(finished)
                 configs.append(config)
                 provenance.append(read_json(run_dir / PROVENANCE_FILE) or {})
@@ -316,6 +317,7 @@ class _FinishedRun:
     config: dict[str, Any]
     rows: list[dict[str, float]]
     pretraining_steps: int
+    run_dir: Path
 
 
 def _stopped_early(run: _FinishedRun) -> bool:
@@ -381,6 +383,7 @@ def _arm_curves(scenario: str, arm: str, found: list[_FinishedRun], notes: list[
         evaluated=np.array([min(len(run.rows), n) for run in found]),
         stopped=stopped, stop_at=stop_at,
         behind={m: column(f"behind/{m}") for m in module_names if f"behind/{m}" in found[0].rows[0]},
+        run_dirs=tuple(run.run_dir for run in found),
     )  # fmt: skip
 
 

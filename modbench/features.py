@@ -90,6 +90,19 @@ class FeatureLayout:
         return observation[..., self.slice(name)]
 
 
+#: Every canonical feature in canonical order (25 numbers): the input of a learner that observes
+#: any task (the transfer baselines), a task's features in their columns and zeros elsewhere.
+CANONICAL_LAYOUT = FeatureLayout(tuple(f.name for f in CANONICAL_FEATURES))
+
+
+def embed_canonical(observation: np.ndarray, columns: np.ndarray) -> np.ndarray:
+    """``(..., obs_dim) -> (..., 25)``: ``observation`` in the canonical ``columns`` (its features'
+    ``CANONICAL_LAYOUT.indices``), zeros elsewhere."""
+    out = np.zeros((*observation.shape[:-1], CANONICAL_LAYOUT.size), dtype=np.float32)
+    out[..., columns] = observation
+    return out
+
+
 #: The canonical frame's anchor: the centre of Fetch's object-spawn region on its table surface
 #: (Fetch's initial gripper x, y; its table top z). Fetch's world frame is the canonical frame.
 CANONICAL_TABLE_ANCHOR = (1.346, 0.749, 0.400)

@@ -64,6 +64,8 @@ class ModularController:
     """Acts with the active module's learner; feeds each learner the segments its module acted in
     (none to a ``frozen`` module)."""
 
+    observe = "modules"  # how its policies see the task (modbench.policies)
+
     def __init__(
         self, views: list[ModuleView], learners: list[DDPGLearner], frozen: frozenset[int] = frozenset()
     ) -> None:

@@ -301,7 +301,15 @@ def _context(
     floors: dict[str, Floor],
 ) -> dict[str, Any]:
     from modbench import plots
+    from modbench.filmstrip import filmstrips
 
+    firsts = {
+        (s.name, a): arm.run_dirs[0]
+        for s in results.scenarios
+        for a, _ in s.arms
+        if (arm := results.arm(s.name, a)) is not None and arm.run_dirs
+    }
+    strips = filmstrips(list(firsts.values())) if firsts else {}
     scenarios = []
     for scenario in results.scenarios:
         present = [a for a, _ in scenario.arms if results.arm(scenario.name, a) is not None]
@@ -321,6 +329,15 @@ def _context(
                 "budgets": _budgets(results, scenario.name, present),
                 "handovers": _handovers(results, rows, scenario.name),
                 "missing": [m for m in results.missing if m.scenario == scenario.name],
+                "filmstrips": [
+                    {
+                        "arm": a,
+                        "image": strips[firsts[scenario.name, a]].image,
+                        "note": strips[firsts[scenario.name, a]].note,
+                    }
+                    for a in present
+                    if (scenario.name, a) in firsts
+                ],  # fmt: skip
             }
         )
     return {

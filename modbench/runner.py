@@ -56,6 +56,7 @@ from modbench.store import (
     LOCK_FILE,
     LOG_FILE,
     MATRIX_FILE,
+    POLICY_FILE,
     CorruptRunError,
     finished_curve,
     is_finished,
@@ -327,8 +328,9 @@ def _run_one_locked(
         recorded = {**expected, "resolved_settings": result["resolved_settings"],
                     "resumed_from_epoch": result["resumed_from_epoch"]}  # fmt: skip
         write_finished_run(
-            run_dir, recorded, result["provenance"], result["rows"], result["run_info"], result["log"]
-        )
+            run_dir, recorded, result["provenance"], result["rows"], result["run_info"], result["log"],
+            checkpoint / POLICY_FILE,
+        )  # fmt: skip
         shutil.rmtree(checkpoint, ignore_errors=True)
         return list(result["rows"])
 
@@ -643,8 +645,9 @@ def _run_locked(
                 config["resolved_settings"] = result["resolved_settings"]
                 config["resumed_from_epoch"] = result["resumed_from_epoch"]
                 write_finished_run(
-                    run_dir, config, result["provenance"], result["rows"], result["run_info"], result["log"]
-                )
+                    run_dir, config, result["provenance"], result["rows"], result["run_info"], result["log"],
+                    checkpoints / spec.key / POLICY_FILE,
+                )  # fmt: skip
                 shutil.rmtree(checkpoints / spec.key, ignore_errors=True)
                 report.finished.append(spec.key)
             if on_finish is not None:

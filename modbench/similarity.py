@@ -186,8 +186,6 @@ def probe_success(
     load_learner_tensors(learner, stored.tensors, partial=partial)
 
     class ProbeController:
-        learners: list[Any] = []
-
         def act(self, obs: dict[str, Any], active: int, rng: Any) -> Any:
             if active < index:
                 return seeking_action(composer, obs, np.zeros(4))
@@ -195,9 +193,6 @@ def probe_success(
                 return np.zeros(4, dtype=np.float32)
             step = view.observe(obs["observation"], obs["desired_goal"])
             return learner.policy.act(step.observation, step.desired_goal)
-
-        def segments(self, episode: Any) -> list[Any]:
-            return []
 
     env = make_task(task_id)
     env.reset(seed=seed)

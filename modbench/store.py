@@ -21,6 +21,7 @@ import json
 import logging
 import math
 import os
+import shutil
 import socket
 import sys
 import tempfile
@@ -91,6 +92,7 @@ DONE_FILE = "DONE"
 ERROR_FILE = "error.txt"
 LOG_FILE = "log.txt"
 RUN_INFO_FILE = "run_info.json"
+POLICY_FILE = "policy.safetensors"  # the run's final policy (modbench.policies), where the agent keeps one
 MATRIX_FILE = "matrix.json"  # at the root of a results folder: the runs it was meant to hold
 CORRUPT_DIR = ".corrupt"  # corrupted runs and checkpoints, moved aside by the runner
 
@@ -106,16 +108,23 @@ def write_finished_run(
     rows: list[dict[str, Any]],
     run_info: dict[str, Any],
     log: str = "",
+    policy: Path | None = None,
 ) -> None:
-    """Write a finished run: config, provenance, curve, run info and log, then DONE last."""
+    """Write a finished run: config, provenance, curve, run info, log and (copied from ``policy``,
+    where that file exists) its final policy, then DONE last."""
     (run_dir / DONE_FILE).unlink(missing_ok=True)
     (run_dir / ERROR_FILE).unlink(missing_ok=True)
+    (run_dir / POLICY_FILE).unlink(missing_ok=True)
     write_json(run_dir / CONFIG_FILE, config)
     write_json(run_dir / PROVENANCE_FILE, provenance)
     atomic_write_text(run_dir / CURVE_FILE, rows_csv(rows))
     if run_info:
         write_json(run_dir / RUN_INFO_FILE, run_info)
     atomic_write_text(run_dir / LOG_FILE, log)
+    if policy is not None and policy.is_file():
+        partial = run_dir / f".{POLICY_FILE}.partial"
+        shutil.copyfile(policy, partial)
+        partial.replace(run_dir / POLICY_FILE)
     atomic_write_text(run_dir / DONE_FILE, "done\n")
 
 

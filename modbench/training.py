@@ -39,12 +39,21 @@ class Episode:
         return int(self.actions.shape[0])
 
 
-class Controller(Protocol):
-    learners: list[DDPGLearner]
+class Actor(Protocol):
+    """What acts in an episode: all that evaluation, probes and replays need."""
 
     def act(self, obs: dict[str, np.ndarray], active: int, rng: np.random.Generator | None) -> np.ndarray:
         """The action for ``obs`` while module ``active`` is in control; explore when ``rng`` is given."""
         ...
+
+
+class Controller(Actor, Protocol):
+    """What trains: an ``Actor`` whose acting parts are the ``learners``' policies, seen the way
+    ``observe`` names (a key of ``modbench.policies.OBSERVERS``, so that the run's final policy can
+    be kept), and that turns each finished episode into segments for its learners."""
+
+    learners: list[DDPGLearner]
+    observe: str
 
     def segments(self, episode: Episode) -> list[tuple[int, Segment]]:
         """(learner index, segment) pairs to store from a finished episode."""
@@ -59,7 +68,7 @@ def eval_seed(seed: int) -> int:
 def run_episode(
     env: gymnasium.Env,
     composer: Composer,
-    controller: Controller,
+    controller: Actor,
     rng: np.random.Generator | None,
     seed: int | None = None,
 ) -> Episode:
@@ -124,7 +133,7 @@ def handover_behind(episode: Episode, composer: Composer) -> dict[str, bool]:
     return out
 
 
-def evaluate(env: gymnasium.Env, composer: Composer, controller: Controller, episodes: int) -> Evaluation:
+def evaluate(env: gymnasium.Env, composer: Composer, controller: Actor, episodes: int) -> Evaluation:
     """Deterministic test episodes: success rate, mean return, per-module success and hand-over side
     (of the episodes, the fraction in which the module handed over from behind the object: at most
     its success rate, the fraction in which it handed over at all)."""
@@ -166,10 +175,15 @@ def train_loop(
 
     With ``checkpoint`` (a folder), the run's whole state is saved there after every epoch and,
     if a checkpoint is already there, the run resumes from it and gives the same curve as an
-    uninterrupted run (wall seconds aside).
+    uninterrupted run (wall seconds aside); the policy of the last epoch is saved there too
+    (``modbench.policies.POLICY_FILE``), unless an actor is not the plain network a policy file holds.
     """
     from modbench.checkpoint import load_checkpoint, save_checkpoint
+    from modbench.policies import savable, save_policy
+    from modbench.store import POLICY_FILE
 
+    policies = [learner.policy for learner in controller.learners]
+    policies_savable = savable(policies)
     explore_rng = np.random.default_rng(np.random.SeedSequence([seed, 1]))
     env.reset(seed=seed)
     env.action_space.seed(seed)
@@ -198,6 +212,8 @@ def train_loop(
         if checkpoint is not None:
             state = {"epoch": epoch, "env_steps": env_steps, "updates": updates, "wall_s": point.wall_s}
             save_checkpoint(checkpoint, controller.learners, explore_rng, envs, state, curve)
+            if policies_savable:  # the policy of the last epoch: the run's final policy, kept by the runner
+                save_policy(checkpoint / POLICY_FILE, composer.task, controller.observe, policies)
         return point
 
     if not curve:

@@ -19,6 +19,7 @@ from modbench.tasks.catalog import default_modules
 MAX_STEP = 0.04
 CONTACT = 0.05
 TABLE_LOW, TABLE_HIGH = 0.0, 1.0
+RENDER_SIZE = 128  # pixels of the rgb_array render
 
 _REACH_FEATURES = ("ee_pos", "ee_velp")
 _PUSH_FEATURES = ("ee_pos", "object_pos", "object_rel_pos", "object_velp", "ee_velp")
@@ -45,10 +46,11 @@ class ToyTask(GoalTask):
     ``spec`` replaces the task's default ``TaskSpec`` (same features, other modules).
     """
 
-    metadata: dict[str, Any] = {"render_modes": []}
+    metadata: dict[str, Any] = {"render_modes": ["rgb_array"], "render_fps": 10}
 
-    def __init__(self, task: str, spec: TaskSpec | None = None) -> None:
+    def __init__(self, task: str, render_mode: str | None = None, spec: TaskSpec | None = None) -> None:
         super().__init__(spec or TOY_TASKS[task])
+        self.render_mode = render_mode
         self.with_puck = task == "push"
         self._ee = np.zeros(3)
         self._ee_vel = np.zeros(3)
@@ -101,6 +103,25 @@ class ToyTask(GoalTask):
         self._puck = np.clip(self._ee + CONTACT * direction, TABLE_LOW, TABLE_HIGH)
         if np.linalg.norm(self._puck - self._ee) < CONTACT:
             self._ee = np.clip(self._puck - CONTACT * direction, TABLE_LOW, TABLE_HIGH)
+
+    def render(self) -> np.ndarray | None:
+        """``rgb_array``: the table from above, ``RENDER_SIZE`` pixels square: the goal (red ring),
+        the puck (blue) and the point mass (black)."""
+        if self.render_mode != "rgb_array":
+            return None
+        centres = (np.arange(RENDER_SIZE) + 0.5) / RENDER_SIZE
+        x, y = np.meshgrid(centres, 1.0 - centres)  # row 0 is the far edge (y = 1)
+        image = np.full((RENDER_SIZE, RENDER_SIZE, 3), 235, dtype=np.uint8)
+
+        def disc(at: np.ndarray, radius: float) -> np.ndarray:
+            return (x - at[0]) ** 2 + (y - at[1]) ** 2 <= radius**2
+
+        threshold = self.task_spec.distance_threshold
+        image[disc(self._goal, threshold) & ~disc(self._goal, 0.7 * threshold)] = (200, 30, 30)
+        if self.with_puck:
+            image[disc(self._puck, 0.03)] = (40, 90, 200)
+        image[disc(self._ee, 0.02)] = (20, 20, 20)
+        return image
 
     def _achieved(self) -> np.ndarray:
         return self._puck.copy() if self.with_puck else self._ee.copy()

@@ -50,6 +50,13 @@ def test_report_is_self_contained_html_and_a_pdf(smoke_results, tmp_path):
     assert "runs are missing" not in html  # every run is there: no warning
     assert "Jumpstart" in html and "mddpg-from-reach" in html and "ddpg_her-scratch" in html
     assert out.pdf.read_bytes().startswith(b"%PDF")
+    # the final policies, seen: a filmstrip per arm whose agent keeps its policy, a note for the others
+    strips = re.findall(
+        r'<img class="filmstrip" src="data:image/png;base64,[^"]+" alt="filmstrip of ([^"]+)"', html
+    )
+    assert {"mddpg-from-reach", "ddpg_her-scratch", "finetune"} <= set(strips)
+    assert "no kept policy" in html.split("The final policies, seen")[1].split("mtl_onehot")[1]
+    assert out.pdf.read_bytes().count(b"/Subtype /Image") >= 3 + len(strips)
     document = json.loads(out.metrics.read_text())
     rows = document["rows"]
     jumpstart = [

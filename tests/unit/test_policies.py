@@ -1,0 +1,173 @@
+"""A run keeps its final policy; the kept policy acts as the trained one did; filmstrips replay it."""
+
+import base64
+import io
+import json
+
+import numpy as np
+import pytest
+from safetensors.numpy import load_file, save_file
+
+from modbench.agents import Budget
+from modbench.baselines.ddpg_her import MonolithicController
+from modbench.baselines.pretraining import CANONICAL_DIM, CanonicalController
+from modbench.ddpg import DDPGConfig, DDPGLearner
+from modbench.filmstrip import FRAME_EVERY, MAX_FRAMES, filmstrips, frame_stride
+from modbench.mddpg import ModularController
+from modbench.modules import Composer
+from modbench.policies import PolicyController, PolicyFileError, load_policy
+from modbench.registry import make_task, task_spec
+from modbench.store import POLICY_FILE
+from modbench.training import eval_seed, run_episode, train_loop
+
+CONFIG = DDPGConfig(hidden=(16, 16), batch_size=16)
+TINY = Budget(epochs=2, cycles=2, updates_per_cycle=3, test_episodes=2)
+TASK = "modbench/ToyPush-v0"
+
+
+def _reward(env):
+    return lambda achieved, desired: env.unwrapped.compute_reward(achieved, desired, None)
+
+
+def _controller(kind, spec, env):
+    composer = Composer(spec)
+    if kind == "task":
+        obs_dim = env.observation_space["observation"].shape[0]
+        learner = DDPGLearner(obs_dim, 3, 4, 50, _reward(env), CONFIG, seed=0)
+        return MonolithicController(learner)
+    if kind == "canonical":
+        learner = DDPGLearner(CANONICAL_DIM, 3, 4, 50, _reward(env), CONFIG, seed=0)
+        return CanonicalController(learner, spec)
+    learners = [
+        DDPGLearner(v.obs_dim, v.goal_dim, 4, 50, v.compute_reward, CONFIG, seed=i)
+        for i, v in enumerate(composer.views)
+    ]
+    return ModularController(composer.views, learners)
+
+
+@pytest.fixture(scope="module", params=["task", "modules", "canonical"])
+def trained(request, tmp_path_factory):
+    """A controller trained by the shared loop (its learners hold the final state) and its checkpoint."""
+    checkpoint = tmp_path_factory.mktemp(request.param)
+    spec = task_spec(TASK)
+    env, eval_env = make_task(TASK), make_task(TASK)
+    controller = _controller(request.param, spec, env)
+    train_loop(env, eval_env, Composer(spec), controller, TINY, 0, CONFIG.batch_size, None, checkpoint)
+    return request.param, controller, checkpoint
+
+
+def _episode(actor, seed):
+    env = make_task(TASK)
+    try:
+        return run_episode(env, Composer(task_spec(TASK)), actor, None, seed=seed)
+    finally:
+        env.close()
+
+
+def test_the_kept_policy_acts_exactly_as_the_trained_controller(trained):
+    kind, controller, checkpoint = trained
+    spec = task_spec(TASK)
+    saved = load_policy(checkpoint / POLICY_FILE, spec)
+    assert saved.observe == kind and len(saved.policies) == len(controller.learners)
+    replay = PolicyController(saved, Composer(spec))
+    for seed in (eval_seed(0), 7):
+        original, again = _episode(controller, seed), _episode(replay, seed)
+        np.testing.assert_array_equal(original.actions, again.actions)
+        assert original.success == again.success
+
+
+def _tampered(tmp_path, checkpoint, change):
+    tensors = load_file(str(checkpoint / POLICY_FILE))
+    from safetensors import safe_open
+
+    with safe_open(str(checkpoint / POLICY_FILE), framework="numpy") as handle:
+        metadata = dict(handle.metadata())
+    tensors, metadata = change(tensors, metadata)
+    path = tmp_path / POLICY_FILE
+    save_file(tensors, str(path), metadata=metadata)
+    return path
+
+
+@pytest.mark.parametrize(
+    "change, message",
+    [
+        (lambda t, m: (t, {**m, "format": "other"}), "not a modbench policy file"),
+        (lambda t, m: (t, {**m, "observe": "pixels"}), "unknown observer 'pixels'"),
+        (lambda t, m: (t, {**m, "task": "modbench/ToyReach-v0"}), "acts on modbench/ToyReach-v0"),
+        (lambda t, m: (t, {**m, "config": "{"}), "malformed DDPG settings"),
+        (lambda t, m: ({k: v for k, v in t.items() if "obs_norm" not in k}, m), "does not fit"),
+        (
+            lambda t, m: ({k: v[:1] if k.endswith("actor.0.weight") else v for k, v in t.items()}, m),
+            "does not fit",
+        ),
+    ],
+)
+def test_a_tampered_policy_file_is_refused_with_one_line(tmp_path, trained, change, message):
+    _, _, checkpoint = trained
+    path = _tampered(tmp_path, checkpoint, change)
+    with pytest.raises(PolicyFileError) as error:
+        load_policy(path, task_spec(TASK))
+    assert message in str(error.value) and "\n" not in str(error.value)
+
+
+def test_a_file_that_is_not_safetensors_is_refused(tmp_path):
+    path = tmp_path / POLICY_FILE
+    path.write_bytes(b"\x80\x04 not a policy")
+    with pytest.raises(PolicyFileError, match="not a readable policy file"):
+        load_policy(path, task_spec(TASK))
+
+
+def test_a_multi_task_actor_is_not_kept_and_the_run_still_finishes(tmp_path):
+    from modbench.cli import train_spec
+    from modbench.runner import run_one
+
+    settings = {"sources": ["modbench/ToyReach-v0"], "hidden": [16, 16], "batch_size": 16}
+    spec = train_spec("mtl_onehot", settings, TASK, TINY, 0)
+    rows = run_one(spec, tmp_path / "run", None, **spec.config())
+    assert len(rows) == TINY.epochs + 1
+    assert (tmp_path / "run" / "DONE").exists() and not (tmp_path / "run" / POLICY_FILE).exists()
+
+
+def test_frames_are_kept_every_tenth_step_and_at_most_max_frames():
+    assert frame_stride(50) == FRAME_EVERY
+    assert frame_stride(100) // FRAME_EVERY * FRAME_EVERY == frame_stride(100)
+    assert 100 // frame_stride(100) + 1 <= MAX_FRAMES < 100 // (frame_stride(100) - FRAME_EVERY) + 1
+
+
+def test_the_toy_renders_the_table_from_above():
+    env = make_task("modbench/ToyPush-v0", render_mode="rgb_array")
+    env.reset(seed=3)
+    frame = env.render()
+    toy = env.unwrapped
+    assert frame.shape == (128, 128, 3) and frame.dtype == np.uint8
+    row, column = int((1 - toy._ee[1]) * 128), int(toy._ee[0] * 128)  # the point mass is drawn black
+    assert frame[row, column].tolist() == [20, 20, 20]
+    plain = make_task("modbench/ToyPush-v0")
+    plain.reset(seed=3)
+    assert plain.render() is None  # no render mode: no frames
+
+
+def _run_folder(tmp_path, name, agent="mddpg"):
+    from modbench.cli import train_spec
+    from modbench.runner import run_one
+
+    spec = train_spec(agent, {"hidden": [16, 16], "batch_size": 16}, TASK, TINY, 0)
+    run_one(spec, tmp_path / name, None, **spec.config())
+    return tmp_path / name
+
+
+def test_filmstrips_replay_the_kept_policy_and_say_why_where_they_cannot(tmp_path):
+    from PIL import Image
+
+    good = _run_folder(tmp_path, "good")
+    without = _run_folder(tmp_path, "without", agent="ddpg_her")
+    (without / POLICY_FILE).unlink()
+    broken = _run_folder(tmp_path, "broken")
+    (broken / POLICY_FILE).write_bytes(b"not safetensors")
+    strips = filmstrips([good, without, broken])
+    image = Image.open(io.BytesIO(base64.b64decode(strips[good].image.split(",", 1)[1])))
+    assert image.width > 5 * image.height  # 6 frames (steps 0, 10, ..., 50) side by side
+    assert "every 10th step of 50" in strips[good].note
+    assert strips[without].image is None and "no kept policy" in strips[without].note
+    assert strips[broken].image is None and "not a readable policy file" in strips[broken].note
+    assert json.loads((good / "config.json").read_text())["agent"] == "mddpg"
