@@ -34,14 +34,13 @@ one decomposition for the task) or ``my.toml:name``.
 from __future__ import annotations
 
 import dataclasses
-import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 from modbench.errors import SpecError, UnknownNameError
 from modbench.spec import ALL_FEATURES, ARM_FEATURES, REACH_FEATURES, ModuleSpec, TaskSpec, chain_edges
-from modbench.validate import refuse_unknown_keys
+from modbench.validate import read_toml, refuse_unknown_keys
 
 #: The decomposition every task starts with (the thesis-literal one).
 DEFAULT = "centre"
@@ -129,12 +128,7 @@ def _decomposition(table: Any, where: str, source: str) -> Decomposition:
 
 def load_decompositions(path: Path) -> list[Decomposition]:
     """Every decomposition of the file ``path``, parsed and checked (not yet against a task)."""
-    try:
-        data = tomllib.loads(path.read_text(encoding="utf-8"))
-    except OSError as error:
-        raise SpecError(f"{path}: cannot read the decomposition file ({error.strerror or error})") from None
-    except tomllib.TOMLDecodeError as error:
-        raise SpecError(f"{path}: not valid TOML ({error})") from None
+    data = read_toml(path, "decomposition file", SpecError)
     refuse_unknown_keys(data, {"decomposition"}, str(path), SpecError)
     tables = data.get("decomposition")
     if not isinstance(tables, list) or not tables:

@@ -14,7 +14,6 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
-import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -24,7 +23,7 @@ from modbench.decompose import decomposed
 from modbench.errors import ModbenchError
 from modbench.registry import task_spec
 from modbench.scenarios import Scenario, load_scenarios, parse_scenarios
-from modbench.validate import MAX_SEED, is_plain_name, refuse_unknown_keys
+from modbench.validate import MAX_SEED, is_plain_name, read_toml, refuse_unknown_keys
 
 PROFILES = Path(__file__).resolve().parent / "profiles"
 MATRIX_KEYS = {
@@ -162,12 +161,7 @@ def resolve_matrix_path(name_or_path: str) -> Path:
 
 def load_matrix(name_or_path: str) -> Matrix:
     path = resolve_matrix_path(name_or_path)
-    try:
-        data = tomllib.loads(path.read_text(encoding="utf-8"))
-    except OSError as error:
-        raise ModbenchError(f"{path}: cannot read the matrix ({error})") from None
-    except tomllib.TOMLDecodeError as error:
-        raise ModbenchError(f"{path}: not valid TOML ({error})") from None
+    data = read_toml(path, "matrix")
     data.setdefault("name", path.stem)
     return matrix_from_table(data, str(path), base=path.parent)
 

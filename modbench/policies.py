@@ -126,9 +126,9 @@ def load_policy(path: Path, spec: TaskSpec) -> SavedPolicy:
     for i, (obs_dim, goal_dim) in enumerate(dims):
         policy = Policy(obs_dim, goal_dim, ACTION_DIM, config, "cpu")
         expected = {f"{i}.actor.{k}": tuple(v.shape) for k, v in policy.actor.state_dict().items()}
-        for norm, size in (("obs_norm", obs_dim), ("goal_norm", goal_dim)):
+        for part, size in (("obs_norm", obs_dim), ("goal_norm", goal_dim)):
             expected.update(
-                {f"{i}.{norm}.sum": (size,), f"{i}.{norm}.sumsq": (size,), f"{i}.{norm}.count": (1,)}
+                {f"{i}.{part}.sum": (size,), f"{i}.{part}.sumsq": (size,), f"{i}.{part}.count": (1,)}
             )
         for name, shape in expected.items():
             got = tuple(tensors[name].shape) if name in tensors else None

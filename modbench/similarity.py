@@ -13,7 +13,6 @@ of the stored actor on the target module; a probed ranking sorts by the mean of 
 from __future__ import annotations
 
 import functools
-import tomllib
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
@@ -21,7 +20,7 @@ from typing import Any
 from modbench.errors import SpecError
 from modbench.repository import ModuleDescriptor, StoredModule
 from modbench.spec import ModuleSpec, TaskSpec
-from modbench.validate import refuse_unknown_keys
+from modbench.validate import read_toml, refuse_unknown_keys
 
 WEIGHTS = {
     "simulator": 0.55, "skill": 0.2, "features": 0.1, "subgoal": 0.075, "achieved": 0.05, "robot": 0.025,
@@ -44,12 +43,7 @@ class SkillRelatedness:
 
 def load_skill_relatedness(path: Path) -> SkillRelatedness:
     """The ``[[related]]`` tables of ``path`` (schema: ``skills.toml``), checked; errors name the table."""
-    try:
-        data = tomllib.loads(path.read_text(encoding="utf-8"))
-    except OSError as error:
-        raise SpecError(f"{path}: cannot read the skill file ({error.strerror or error})") from None
-    except tomllib.TOMLDecodeError as error:
-        raise SpecError(f"{path}: not valid TOML ({error})") from None
+    data = read_toml(path, "skill file", SpecError)
     refuse_unknown_keys(data, {"related"}, str(path), SpecError)
     tables = data.get("related", [])
     if not isinstance(tables, list):

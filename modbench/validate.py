@@ -12,8 +12,10 @@ from __future__ import annotations
 import dataclasses
 import math
 import re
+import tomllib
 import types
 import typing
+from pathlib import Path
 from typing import Any
 
 from modbench.errors import ModbenchError
@@ -27,6 +29,18 @@ _PLAIN_NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.\-]*$")
 
 def is_plain_name(name: Any) -> bool:
     return isinstance(name, str) and _PLAIN_NAME.match(name) is not None
+
+
+def read_toml(path: Path, what: str, error: type[ModbenchError] = ModbenchError) -> dict[str, Any]:
+    """The table of the TOML file ``path`` (``what`` it holds, for the messages), or ``error`` in one line."""
+    try:
+        return tomllib.loads(path.read_text(encoding="utf-8"))
+    except OSError as problem:
+        raise error(f"{path}: cannot read the {what} ({problem.strerror or problem})") from None
+    except UnicodeDecodeError:
+        raise error(f"{path}: cannot read the {what} (not UTF-8 text)") from None
+    except tomllib.TOMLDecodeError as problem:
+        raise error(f"{path}: not valid TOML ({problem})") from None
 
 
 def refuse_unknown_keys(

@@ -11,7 +11,6 @@ are parsed into frozen dataclasses and validated; errors name the file, the key 
 
 from __future__ import annotations
 
-import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -19,7 +18,7 @@ from typing import Any
 from modbench.agents import agent_names
 from modbench.errors import ModbenchError, UnknownNameError
 from modbench.registry import task_ids
-from modbench.validate import is_plain_name, refuse_unknown_keys
+from modbench.validate import is_plain_name, read_toml, refuse_unknown_keys
 
 BUILTIN = Path(__file__).resolve().parent / "thesis.toml"
 SCENARIO_KEYS = {"description", "target", "arm", "thesis", "reference", "compare"}
@@ -75,10 +74,7 @@ def load_scenarios(path: Path | None = None) -> dict[str, Scenario]:
                     raise ModbenchError(f"{file}: scenario {name!r} is already defined in another file")
                 merged[name] = scenario
         return merged
-    try:
-        data = tomllib.loads(path.read_text(encoding="utf-8"))
-    except (OSError, tomllib.TOMLDecodeError) as error:
-        raise ModbenchError(f"{path}: cannot read scenarios ({error})") from None
+    data = read_toml(path, "scenarios")
     refuse_unknown_keys(data, {"scenario"}, str(path))
     return parse_scenarios(data.get("scenario", {}), str(path))
 

@@ -85,7 +85,7 @@ def test_an_own_scenario_runs_outside_the_repository_and_is_reported_against_its
             "colour",
         ),
         ("", OWN.replace('agent = "ddpg_her"', 'agent = "dqn"'), "unknown agent 'dqn'"),
-        ('scenario_files = ["nowhere.toml"]\n', OWN, "nowhere.toml: cannot read scenarios"),
+        ('scenario_files = ["nowhere.toml"]\n', OWN, "nowhere.toml: cannot read the scenarios"),
         ('scenario_files = "mine.toml"\n', OWN, "scenario_files must be a list"),
         ('scenarios = ["toy-reach-to-pull"]\n', OWN, "unknown scenario 'toy-reach-to-pull'"),
         (
