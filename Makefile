@@ -67,7 +67,7 @@ fidelity-summary: install
 	$(BIN)/modbench fidelity $(FIDELITY)
 
 # --- the shipped module repository: M-DDPG from scratch on the thesis' source tasks
-SHIPPED := modbench/shipped_modules
+SHIPPED := modbench/mddpg/shipped_modules
 PRETRAIN := reports/reference/pretrain
 PRETRAIN_EPOCHS ?= 3
 .PHONY: pretrain

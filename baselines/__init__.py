@@ -10,12 +10,12 @@
 The transfer baselines pre-train on sources for a stated budget (``modbench.baselines.pretraining``).
 """
 
-from modbench.agents import register_agent
 from modbench.baselines.ddpg_her import DDPGHerAgent
 from modbench.baselines.finetune import FinetuneAgent
 from modbench.baselines.meta import FOMAMLAgent, ReptileAgent
 from modbench.baselines.mtl import MultiHeadAgent, OneHotAgent
 from modbench.baselines.sb3_ddpg_her import SB3DDPGHerAgent
+from modbench.learn.agents import register_agent
 
 register_agent("ddpg_her", DDPGHerAgent)
 register_agent("sb3_ddpg_her", SB3DDPGHerAgent)

@@ -13,18 +13,18 @@ from typing import Any
 
 import numpy as np
 
-from modbench.agents import Budget, EvalPoint, OnEpoch
-from modbench.ddpg import DDPGConfig, DDPGLearner
-from modbench.decompose import DEFAULT, decomposed
-from modbench.modules import Composer
-from modbench.registry import make_task, task_spec
-from modbench.replay import Segment
-from modbench.training import Episode, train_loop
-from modbench.validate import checked
+from modbench.core.decompose import DEFAULT, decomposed
+from modbench.core.modules import Composer
+from modbench.core.registry import make_task, task_spec
+from modbench.core.validate import checked
+from modbench.learn.agents import Budget, EvalPoint, OnEpoch
+from modbench.learn.ddpg import DDPGConfig, DDPGLearner
+from modbench.learn.replay import Segment
+from modbench.learn.training import Episode, train_loop
 
 
 class MonolithicController:
-    observe = "task"  # how its policy sees the task (modbench.policies)
+    observe = "task"  # how its policy sees the task (modbench.learn.policies)
 
     def __init__(self, learner: DDPGLearner) -> None:
         self.learners = [learner]

@@ -18,7 +18,6 @@ from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
-from modbench.agents import Budget, EvalPoint, OnEpoch
 from modbench.baselines.pretraining import (
     CanonicalController,
     Pretraining,
@@ -30,9 +29,10 @@ from modbench.baselines.pretraining import (
     train_cycle,
     train_target,
 )
-from modbench.ddpg import DDPGConfig, learner_tensors, load_learner_tensors
-from modbench.errors import ModbenchError
-from modbench.registry import task_spec
+from modbench.core.errors import ModbenchError
+from modbench.core.registry import task_spec
+from modbench.learn.agents import Budget, EvalPoint, OnEpoch
+from modbench.learn.ddpg import DDPGConfig, learner_tensors, load_learner_tensors
 
 
 class FinetuneAgent:

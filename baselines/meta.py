@@ -32,7 +32,6 @@ import numpy as np
 import torch
 from torch import nn
 
-from modbench.agents import Budget, EvalPoint, OnEpoch
 from modbench.baselines.pretraining import (
     CanonicalController,
     Pretraining,
@@ -44,10 +43,11 @@ from modbench.baselines.pretraining import (
     train_cycle,
     train_target,
 )
-from modbench.ddpg import DDPGConfig, DDPGLearner, learner_tensors, load_learner_tensors
-from modbench.errors import ModbenchError
-from modbench.registry import task_spec
-from modbench.replay import Batch
+from modbench.core.errors import ModbenchError
+from modbench.core.registry import task_spec
+from modbench.learn.agents import Budget, EvalPoint, OnEpoch
+from modbench.learn.ddpg import DDPGConfig, DDPGLearner, learner_tensors, load_learner_tensors
+from modbench.learn.replay import Batch
 
 META_OPTIMIZERS = ("adam", "sgd")
 NORMALIZERS = ("obs_norm.", "goal_norm.")

@@ -27,7 +27,6 @@ import numpy as np
 import torch
 from torch import nn
 
-from modbench.agents import Budget, EvalPoint, OnEpoch
 from modbench.baselines.pretraining import (
     ACTION_DIM,
     CANONICAL_DIM,
@@ -42,10 +41,11 @@ from modbench.baselines.pretraining import (
     target_reward,
     train_target,
 )
-from modbench.ddpg import DDPGConfig, DDPGLearner, mlp
-from modbench.errors import ModbenchError
-from modbench.registry import task_spec
-from modbench.replay import Batch, HERBuffer
+from modbench.core.errors import ModbenchError
+from modbench.core.registry import task_spec
+from modbench.learn.agents import Budget, EvalPoint, OnEpoch
+from modbench.learn.ddpg import DDPGConfig, DDPGLearner, mlp
+from modbench.learn.replay import Batch, HERBuffer
 
 
 class TaskContext:

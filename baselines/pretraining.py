@@ -2,11 +2,11 @@
 
 The baselines ``finetune``, ``mtl_onehot``, ``mtl_multihead``, ``reptile`` and ``maml_fo`` first
 train on the scenario's *source* tasks, then on the target task with the ordinary training loop
-(``modbench.training.train_loop``) at the matrix budget, so that every agent spends the same
+(``modbench.learn.training.train_loop``) at the matrix budget, so that every agent spends the same
 target-task env steps. All of them use the shared DDPG+HER learner.
 
 Canonical input. Tasks observe different features (FetchReach has no object), so every learner
-here observes the full 25-dim canonical layout (``modbench.features``): a task's observation is
+here observes the full 25-dim canonical layout (``modbench.core.features``): a task's observation is
 scattered into its canonical columns and the features it lacks are zero. For Fetch Push and
 Pick-and-Place this is the identity; a Reach-trained network can initialize a Push one.
 
@@ -29,15 +29,15 @@ from typing import Any
 import gymnasium
 import numpy as np
 
-from modbench.agents import Budget, EvalPoint, OnEpoch
-from modbench.ddpg import DDPGConfig, DDPGLearner
-from modbench.errors import ModbenchError
-from modbench.features import ACTION_DIM, CANONICAL_LAYOUT, embed_canonical
-from modbench.modules import Composer
-from modbench.registry import make_task, task_spec
-from modbench.replay import Segment
-from modbench.spec import TaskSpec
-from modbench.training import Episode, evaluate, run_episode, train_loop
+from modbench.core.errors import ModbenchError
+from modbench.core.features import ACTION_DIM, CANONICAL_LAYOUT, embed_canonical
+from modbench.core.modules import Composer
+from modbench.core.registry import make_task, task_spec
+from modbench.core.spec import TaskSpec
+from modbench.learn.agents import Budget, EvalPoint, OnEpoch
+from modbench.learn.ddpg import DDPGConfig, DDPGLearner
+from modbench.learn.replay import Segment
+from modbench.learn.training import Episode, evaluate, run_episode, train_loop
 
 CANONICAL_DIM = CANONICAL_LAYOUT.size  # 25
 GOAL_DIM = 3
@@ -52,7 +52,7 @@ class CanonicalController:
     """Acts with one learner on the canonical embedding of a task's observation; stores whole
     episodes (monolithic, as ``ddpg_her``)."""
 
-    observe = "canonical"  # how its policy sees the task (modbench.policies)
+    observe = "canonical"  # how its policy sees the task (modbench.learn.policies)
 
     def __init__(self, learner: DDPGLearner, spec: TaskSpec) -> None:
         self.learners = [learner]

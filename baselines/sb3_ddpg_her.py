@@ -21,10 +21,10 @@ from typing import Any
 
 import numpy as np
 
-from modbench.agents import Budget, EvalPoint, OnEpoch
-from modbench.modules import Composer
-from modbench.registry import make_task, task_spec
-from modbench.training import eval_seed, evaluate
+from modbench.core.modules import Composer
+from modbench.core.registry import make_task, task_spec
+from modbench.learn.agents import Budget, EvalPoint, OnEpoch
+from modbench.learn.training import eval_seed, evaluate
 
 
 class _PredictController:

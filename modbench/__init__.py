@@ -3,11 +3,11 @@
 The Python API (README: "Python API"), the three steps of the command line:
 
 - ``run_matrix(matrix, results, workers=1)``: run a matrix (a file, a shipped profile's name or a
-  ``modbench.matrix.Matrix``) into a results folder; finished runs are skipped;
+  ``modbench.experiments.matrix.Matrix``) into a results folder; finished runs are skipped;
 - ``load_results(results)``: every finished run of a results folder as one long pandas DataFrame;
 - ``report(results, out=None)``: report.html, report.pdf and metrics.json for a results folder.
 
-Each loads the bundled tasks and agents first; bad input raises ``modbench.errors.ModbenchError``
+Each loads the bundled tasks and agents first; bad input raises ``modbench.core.errors.ModbenchError``
 with the one-line message the command line prints.
 """
 
@@ -17,9 +17,9 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
-    from modbench.matrix import Matrix
-    from modbench.reporting import Outputs
-    from modbench.runner import MatrixReport
+    from modbench.experiments.matrix import Matrix
+    from modbench.experiments.runner import MatrixReport
+    from modbench.reporting.build import Outputs
 
 __version__ = "0.1.0"
 __all__ = ["__version__", "load_results", "report", "run_matrix"]
@@ -30,9 +30,9 @@ def run_matrix(
 ) -> MatrixReport:
     """Run the unfinished runs of ``matrix`` into ``results`` with ``workers`` processes (or Ray
     tasks, ``backend="ray"``); returns what finished, what was skipped and what failed."""
-    from modbench import runner
-    from modbench.builtins import load_builtin_agents, load_builtin_tasks
-    from modbench.matrix import Matrix, load_matrix
+    from modbench.experiments import runner
+    from modbench.experiments.builtins import load_builtin_agents, load_builtin_tasks
+    from modbench.experiments.matrix import Matrix, load_matrix
 
     load_builtin_tasks()
     load_builtin_agents()
@@ -43,7 +43,7 @@ def run_matrix(
 def load_results(results: str | Path) -> Any:
     """Every finished run under ``results`` as one long pandas DataFrame (one row per run and
     epoch): the columns ``run``, ``scenario``, ``arm``, ``agent``, ``task``, ``seed``, then the curve's."""
-    from modbench.store import load_results as load
+    from modbench.experiments.store import load_results as load
 
     return load(Path(results))
 
@@ -51,8 +51,8 @@ def load_results(results: str | Path) -> Any:
 def report(results: str | Path, out: str | Path | None = None) -> Outputs:
     """Write report.html, report.pdf and metrics.json for ``results`` into ``out`` (default: the
     results folder); returns their paths."""
-    from modbench.builtins import load_builtin_agents, load_builtin_tasks
-    from modbench.reporting import build_report
+    from modbench.experiments.builtins import load_builtin_agents, load_builtin_tasks
+    from modbench.reporting.build import build_report
 
     load_builtin_tasks()
     load_builtin_agents()

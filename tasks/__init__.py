@@ -4,7 +4,7 @@
 are imported only when a task is made, so listing tasks needs no simulator.
 """
 
-from modbench.registry import register_task
+from modbench.core.registry import register_task
 from modbench.tasks.fetch import FETCH_TASKS
 from modbench.tasks.toy import TOY_TASKS
 

@@ -1,15 +1,15 @@
 """The shipped decompositions of the tasks (``decompositions.toml`` beside this file).
 
 Every adapter takes its tasks' default modules (the ``centre`` decomposition) from that file, so
-a task's modules are declared once, as data; ``modbench.decompose`` reads and checks it.
+a task's modules are declared once, as data; ``modbench.core.decompose`` reads and checks it.
 """
 
 from __future__ import annotations
 
 from pathlib import Path
 
-from modbench.decompose import DEFAULT, register_decompositions, shipped
-from modbench.spec import ModuleSpec
+from modbench.core.decompose import DEFAULT, register_decompositions, shipped
+from modbench.core.spec import ModuleSpec
 
 DECOMPOSITIONS = Path(__file__).resolve().with_name("decompositions.toml")
 

@@ -15,8 +15,8 @@ from typing import Any
 import gymnasium
 import numpy as np
 
-from modbench.spec import ALL_FEATURES, ARM_FEATURES, TaskSpec
-from modbench.task import GoalTask, Observation
+from modbench.core.spec import ALL_FEATURES, ARM_FEATURES, TaskSpec
+from modbench.core.task import GoalTask, Observation
 from modbench.tasks.catalog import default_modules
 
 

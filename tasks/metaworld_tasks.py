@@ -48,10 +48,10 @@ from typing import Any
 
 import numpy as np
 
-from modbench.errors import SpecError
-from modbench.features import CanonicalFrame
-from modbench.spec import ALL_FEATURES, ARM_FEATURES, TaskSpec
-from modbench.task import GoalTask, Observation
+from modbench.core.errors import SpecError
+from modbench.core.features import CanonicalFrame
+from modbench.core.spec import ALL_FEATURES, ARM_FEATURES, TaskSpec
+from modbench.core.task import GoalTask, Observation
 from modbench.tasks.catalog import default_modules
 
 FRAME = CanonicalFrame(((0.0, 1.0, 0.0), (-1.0, 0.0, 0.0), (0.0, 0.0, 1.0)), (0.0, 0.65, 0.0))

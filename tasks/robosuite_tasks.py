@@ -40,9 +40,9 @@ from typing import Any
 import gymnasium
 import numpy as np
 
-from modbench.features import CanonicalFrame
-from modbench.spec import ALL_FEATURES, ARM_FEATURES, TaskSpec
-from modbench.task import GoalTask, Observation
+from modbench.core.features import CanonicalFrame
+from modbench.core.spec import ALL_FEATURES, ARM_FEATURES, TaskSpec
+from modbench.core.task import GoalTask, Observation
 from modbench.tasks.catalog import default_modules
 
 FRAME = CanonicalFrame(((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0)), (0.0, 0.0, 0.8))

@@ -12,8 +12,8 @@ from typing import Any
 
 import numpy as np
 
-from modbench.spec import TaskSpec
-from modbench.task import GoalTask, Observation
+from modbench.core.spec import TaskSpec
+from modbench.core.task import GoalTask, Observation
 from modbench.tasks.catalog import default_modules
 
 MAX_STEP = 0.04

@@ -3,7 +3,7 @@ import pathlib
 import pytest
 
 import modbench.tasks  # noqa: F401  (registers every task)
-from modbench.builtins import load_builtin_agents
+from modbench.experiments.builtins import load_builtin_agents
 
 load_builtin_agents()
 

@@ -9,7 +9,7 @@ def final_state(checkpoint):
     """A run's final checkpoint without its wall-clock times: arrays and metadata."""
     from safetensors.numpy import load_file
 
-    from modbench.checkpoint import ARRAYS, META
+    from modbench.learn.checkpoint import ARRAYS, META
 
     meta = json.loads((checkpoint / META).read_text())
     meta["counters"].pop("wall_s")

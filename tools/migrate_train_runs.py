@@ -20,15 +20,13 @@ import argparse
 import re
 from pathlib import Path
 
-from modbench.store import (
+from modbench.core.files import atomic_write_text, read_json, write_json
+from modbench.experiments.store import (
     CONFIG_FILE,
     CURVE_FILE,
     DONE_FILE,
     LOG_FILE,
-    atomic_write_text,
     finished_curve,
-    read_json,
-    write_json,
 )
 
 MIGRATED = (

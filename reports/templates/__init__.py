@@ -1,1 +1,1 @@
-"""Report templates, installed as ``modbench.templates`` (see pyproject.toml)."""
+"""Report templates, installed as ``modbench.reporting.templates`` (see pyproject.toml)."""

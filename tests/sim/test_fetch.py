@@ -4,8 +4,8 @@ import gymnasium
 import numpy as np
 import pytest
 
-from modbench.checks import check_task
-from modbench.registry import make_task, task_ids, task_spec
+from modbench.core.checks import check_task
+from modbench.core.registry import make_task, task_ids, task_spec
 
 FETCH = [t for t in task_ids() if task_spec(t).simulator == "gymnasium-robotics"]
 

@@ -6,10 +6,10 @@ import pathlib
 import pytest
 import torch
 
-from modbench.agents import Budget, make_agent
-from modbench.fidelity import summarize
-from modbench.provenance import cpu_model, package_versions
-from modbench.store import read_curve
+from modbench.core.provenance import cpu_model, package_versions
+from modbench.dev.fidelity import summarize
+from modbench.experiments.store import read_curve
+from modbench.learn.agents import Budget, make_agent
 
 FIDELITY = pathlib.Path(__file__).resolve().parents[2] / "reports" / "reference" / "fidelity"
 

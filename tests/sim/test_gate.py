@@ -6,8 +6,8 @@ from pathlib import Path
 
 import pytest
 
+from modbench.analysis.regress import read_reference
 from modbench.cli import main
-from modbench.regress import read_reference
 
 REFERENCE = Path(__file__).resolve().parents[2] / "reports" / "reference" / "gate" / "ci.json"
 

@@ -6,8 +6,8 @@ import metaworld  # noqa: F401  (a missing install fails these tests; it does no
 import numpy as np
 import pytest
 
-from modbench.checks import check_task
-from modbench.registry import make_task, task_ids, task_spec
+from modbench.core.checks import check_task
+from modbench.core.registry import make_task, task_ids, task_spec
 
 #: Meta-World's own action scale (SawyerXYZEnv's default), which its scripted policies assume
 METAWORLD_ACTION_SCALE = 0.01

@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 import robosuite  # noqa: F401  (a missing install fails these tests; it does not skip them)
 
-from modbench.checks import check_task
-from modbench.registry import make_task, task_ids, task_spec
+from modbench.core.checks import check_task
+from modbench.core.registry import make_task, task_ids, task_spec
 
 ROBOSUITE = [t for t in task_ids() if task_spec(t).simulator == "robosuite"]
 

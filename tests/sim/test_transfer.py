@@ -5,8 +5,8 @@ import sys
 
 import pytest
 
-from modbench.agents import Budget, make_agent
-from modbench.repository import SHIPPED, ModuleRepository
+from modbench.learn.agents import Budget, make_agent
+from modbench.mddpg.repository import SHIPPED, ModuleRepository
 
 SOURCES = {
     "modbench/ToyReach-v0:reach",

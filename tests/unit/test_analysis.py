@@ -13,10 +13,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from modbench import floor as floor_module
-from modbench.analysis import find_row, load_result_set, metric_rows
-from modbench.regress import compare, gated_rows
-from modbench.store import MATRIX_FILE, write_finished_run, write_json
+from modbench.analysis import floor as floor_module
+from modbench.analysis.regress import compare, gated_rows
+from modbench.analysis.results import find_row, load_result_set, metric_rows
+from modbench.core.files import write_json
+from modbench.experiments.store import MATRIX_FILE, write_finished_run
 
 TARGET = "modbench/ToyPush-v0"
 BUDGET = {"epochs": 5, "cycles": 1, "rollouts_per_cycle": 2, "updates_per_cycle": 1, "test_episodes": 10,
@@ -183,7 +184,7 @@ def test_one_seed_rows_have_no_interval(tmp_path):
 
 
 def test_report_shows_floor_twins_and_interval_kinds(tmp_path, monkeypatch):
-    from modbench.reporting import build_report
+    from modbench.reporting.build import build_report
 
     root = write_results(tmp_path / "results")
     out = build_report(root, tmp_path / "report")
@@ -212,7 +213,7 @@ def test_report_shows_floor_twins_and_interval_kinds(tmp_path, monkeypatch):
 
 
 def test_handover_rows_read_the_handover_rate_and_side_of_each_module(tmp_path):
-    from modbench.analysis import handover_rows
+    from modbench.analysis.results import handover_rows
 
     runs = []
     for seed, (handed, behind) in enumerate([([1.0, 0.8, 0.9, 1.0], [0.1, 0.4, 0.5, 0.6]),

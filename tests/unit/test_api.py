@@ -3,7 +3,7 @@
 import pytest
 
 import modbench
-from modbench.errors import ModbenchError
+from modbench.core.errors import ModbenchError
 
 MATRIX = """name = "api"
 scenarios = ["toy-push"]

@@ -3,11 +3,11 @@
 import numpy as np
 import pytest
 
-from modbench.agents import Budget, make_agent
 from modbench.baselines.pretraining import CANONICAL_DIM, CanonicalController, Pretraining
-from modbench.ddpg import DDPGConfig, DDPGLearner
-from modbench.errors import ModbenchError
-from modbench.registry import task_spec
+from modbench.core.errors import ModbenchError
+from modbench.core.registry import task_spec
+from modbench.learn.agents import Budget, make_agent
+from modbench.learn.ddpg import DDPGConfig, DDPGLearner
 
 SMALL = {"hidden": (8, 8), "batch_size": 16}
 TINY = Budget(epochs=1, cycles=2, updates_per_cycle=2, test_episodes=2)

@@ -5,7 +5,6 @@ import numpy as np
 import pytest
 import torch
 
-from modbench.agents import Budget, make_agent
 from modbench.baselines.meta import (
     MetaParameters,
     apply_meta_gradient,
@@ -14,10 +13,11 @@ from modbench.baselines.meta import (
     query_gradient,
     reptile_gradient,
 )
-from modbench.ddpg import DDPGConfig, DDPGLearner
-from modbench.errors import ModbenchError
-from modbench.modules import sparse_reward
-from modbench.replay import Segment
+from modbench.core.errors import ModbenchError
+from modbench.core.modules import sparse_reward
+from modbench.learn.agents import Budget, make_agent
+from modbench.learn.ddpg import DDPGConfig, DDPGLearner
+from modbench.learn.replay import Segment
 
 SMALL = {"hidden": (8, 8), "batch_size": 16}
 TINY = Budget(epochs=1, cycles=2, updates_per_cycle=2, test_episodes=2)

@@ -6,12 +6,12 @@ import numpy as np
 import pytest
 import torch
 
-from modbench.agents import Budget, make_agent
 from modbench.baselines.mtl import MultiTaskLearner, TaskConditioned, TaskContext
-from modbench.ddpg import DDPGConfig
-from modbench.errors import ModbenchError
-from modbench.modules import sparse_reward
-from modbench.replay import HERBuffer, Segment
+from modbench.core.errors import ModbenchError
+from modbench.core.modules import sparse_reward
+from modbench.learn.agents import Budget, make_agent
+from modbench.learn.ddpg import DDPGConfig
+from modbench.learn.replay import HERBuffer, Segment
 
 SMALL = {"hidden": (8, 8), "batch_size": 16}
 TINY = Budget(epochs=1, cycles=2, updates_per_cycle=2, test_episodes=2)

@@ -7,9 +7,9 @@ import sys
 import numpy as np
 import pytest
 
-from modbench.agents import Budget, make_agent
 from modbench.baselines import pretraining
-from modbench.ddpg import learner_tensors
+from modbench.learn.agents import Budget, make_agent
+from modbench.learn.ddpg import learner_tensors
 
 SMALL = {"hidden": (8, 8), "batch_size": 16}
 TINY = Budget(epochs=1, cycles=2, updates_per_cycle=2, test_episodes=2)

@@ -4,8 +4,8 @@ import dataclasses
 
 import pytest
 
-from modbench.agents import Budget, EvalPoint
-from modbench.errors import ModbenchError
+from modbench.core.errors import ModbenchError
+from modbench.learn.agents import Budget, EvalPoint
 
 
 def _curve(*rates: float) -> list[EvalPoint]:

@@ -5,8 +5,8 @@ import dataclasses
 import numpy as np
 import pytest
 
-from modbench.checks import check_task
-from modbench.registry import register_task, task_spec
+from modbench.core.checks import check_task
+from modbench.core.registry import register_task, task_spec
 from modbench.tasks.toy import ToyTask
 
 

@@ -7,8 +7,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from modbench.analysis import ArmCurves, MetricRow, ResultSet, ScenarioInfo
-from modbench.claims import (
+from modbench.analysis.claims import (
     AT_BUDGET,
     FEW_SEEDS,
     HELD,
@@ -17,7 +16,8 @@ from modbench.claims import (
     OVERLAP,
     thesis_claims,
 )
-from modbench.scenarios import ThesisRole
+from modbench.analysis.results import ArmCurves, MetricRow, ResultSet, ScenarioInfo
+from modbench.experiments.scenarios import ThesisRole
 
 ARMS = (("mddpg-from-reach", "mddpg"), ("ddpg_her-scratch", "ddpg_her"))
 S2_ARMS = (("mddpg-from-reach", "mddpg"), ("mddpg-from-pnp", "mddpg"), ("ddpg_her-scratch", "ddpg_her"))
@@ -152,7 +152,7 @@ def test_claims_table_only_for_the_thesis_scenarios_and_cites_the_thesis():
 
 @pytest.mark.parametrize(("status", "css"), [(HELD, "held"), (NOT_HELD, "not-held"), (OVERLAP, "undecided")])
 def test_status_classes(status, css):
-    from modbench.claims import Claim
+    from modbench.analysis.claims import Claim
 
     assert Claim("c", "m", status).css == css
 
@@ -170,8 +170,8 @@ agent = "mddpg"
 
 
 def test_the_thesis_role_is_read_from_the_scenario_file_and_checked(tmp_path):
-    from modbench.errors import ModbenchError
-    from modbench.scenarios import load_scenarios
+    from modbench.core.errors import ModbenchError
+    from modbench.experiments.scenarios import load_scenarios
 
     path = tmp_path / "s.toml"
     path.write_text(
@@ -192,8 +192,8 @@ def test_the_thesis_role_is_read_from_the_scenario_file_and_checked(tmp_path):
 
 
 def test_the_shipped_thesis_scenarios_declare_their_roles_and_the_manifest_records_them():
-    from modbench.matrix import scenario_matrix
-    from modbench.scenarios import load_scenarios
+    from modbench.experiments.matrix import scenario_matrix
+    from modbench.experiments.scenarios import load_scenarios
 
     shipped = load_scenarios()
     assert (

@@ -7,10 +7,10 @@ import sys
 
 import pytest
 
-from modbench.analysis import load_result_set
-from modbench.matrix import load_matrix
-from modbench.runner import CHECKPOINTS, run_matrix
-from modbench.store import CORRUPT_DIR, check_curve, read_curve
+from modbench.analysis.results import load_result_set
+from modbench.experiments.matrix import load_matrix
+from modbench.experiments.runner import CHECKPOINTS, run_matrix
+from modbench.experiments.store import CORRUPT_DIR, check_curve, read_curve
 
 ROW = {
     "epoch": 0.0,

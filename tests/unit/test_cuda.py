@@ -4,7 +4,7 @@ resumes there (on a CPU-only machine the device is refused in one line: tests/un
 import pytest
 import torch
 
-from modbench.agents import Budget, make_agent
+from modbench.learn.agents import Budget, make_agent
 
 pytestmark = pytest.mark.skipif(not torch.cuda.is_available(), reason="needs a CUDA device")
 

@@ -3,17 +3,17 @@
 import numpy as np
 import pytest
 
-from modbench.agents import Budget, make_agent
 from modbench.cli import main
-from modbench.decompose import decomposed, resolve, shipped
-from modbench.errors import ModbenchError, SpecError, UnknownNameError
-from modbench.matrix import load_matrix
-from modbench.mddpg import ModularController
-from modbench.modules import BEHIND_OBJECT_OFFSET, Composer, ModuleView, object_between_fingers
-from modbench.registry import task_ids, task_spec
-from modbench.repository import SHIPPED, ModuleRepository
-from modbench.spec import ALL_FEATURES, REACH_FEATURES
-from modbench.training import Episode, handover_behind
+from modbench.core.decompose import decomposed, resolve, shipped
+from modbench.core.errors import ModbenchError, SpecError, UnknownNameError
+from modbench.core.modules import BEHIND_OBJECT_OFFSET, Composer, ModuleView, object_between_fingers
+from modbench.core.registry import task_ids, task_spec
+from modbench.core.spec import ALL_FEATURES, REACH_FEATURES
+from modbench.experiments.matrix import load_matrix
+from modbench.learn.agents import Budget, make_agent
+from modbench.learn.training import Episode, handover_behind
+from modbench.mddpg.agent import ModularController
+from modbench.mddpg.repository import SHIPPED, ModuleRepository
 
 PUSH = task_spec("modbench/ToyPush-v0")
 FETCH_PUSH = task_spec("modbench/FetchPush-v0")

@@ -1,8 +1,8 @@
 import numpy as np
 import pytest
 
-from modbench.errors import SpecError
-from modbench.features import CANONICAL_FEATURES, FeatureLayout
+from modbench.core.errors import SpecError
+from modbench.core.features import CANONICAL_FEATURES, FeatureLayout
 
 
 def test_full_layout_is_fetchs_25_dims():

@@ -1,8 +1,8 @@
 """``modbench fidelity``'s comparison of our DDPG+HER with SB3's, on hand-made runs whose answer is
 computed by hand (the committed fidelity results are read by tests/sim/test_fidelity.py)."""
 
-from modbench.fidelity import summarize
-from modbench.store import write_finished_run
+from modbench.dev.fidelity import summarize
+from modbench.experiments.store import write_finished_run
 
 TASK = "modbench/FetchPush-v0"
 # agent -> success per seed at env steps 0, 100, 200, 300

@@ -6,8 +6,8 @@ import json
 
 import pytest
 
-from modbench import floor as floor_module
-from modbench.floor import FLOORS_FILE, cached_floors, default_resets, trivial_floor
+from modbench.analysis import floor as floor_module
+from modbench.analysis.floor import FLOORS_FILE, cached_floors, default_resets, trivial_floor
 
 
 class SometimesSolved:
@@ -27,7 +27,7 @@ class SometimesSolved:
 
 def test_trivial_floor_counts_resets_solved_before_acting(monkeypatch):
     env = SometimesSolved()
-    monkeypatch.setattr("modbench.registry.make_task", lambda task_id: env)
+    monkeypatch.setattr("modbench.core.registry.make_task", lambda task_id: env)
     assert trivial_floor("any", resets=100, seed=7) == 0.25
     assert env.resets == 100 and env.seeds[:2] == [7, None] and env.closed  # seeded once, then its stream
     with pytest.raises(ValueError, match="resets"):

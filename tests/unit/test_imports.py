@@ -79,12 +79,43 @@ def test_the_cycle_finder_finds_a_cycle():
 
 def test_no_import_cycle_among_the_project_modules():
     graph = import_graph()
-    assert len(graph) > 40 and "modbench.registry" in graph
+    assert len(graph) > 40 and "modbench.core.registry" in graph
     assert cycles(graph) == []
 
 
 def test_the_registry_imports_no_task_and_no_agent():
-    imported = import_graph()["modbench.registry"]
+    imported = import_graph()["modbench.core.registry"]
     assert not {
-        m for m in imported if m.startswith(("modbench.tasks", "modbench.baselines", "modbench.mddpg"))
+        m for m in imported if m.startswith(("modbench.tasks", "modbench.baselines", "modbench.mddpg.agent"))
     }
+
+
+#: The layers, lowest first: a module imports only from its own layer or those below it.
+LAYERS = (
+    ("modbench.core",),
+    ("modbench.learn", "modbench.tasks"),
+    ("modbench.mddpg", "modbench.baselines"),
+    ("modbench.experiments",),
+    ("modbench.analysis",),
+    ("modbench.reporting", "modbench.dev"),
+    ("modbench.cli",),
+)
+
+
+def layer(module: str) -> int:
+    for rank, packages in enumerate(LAYERS):
+        if any(module == p or module.startswith(p + ".") for p in packages):
+            return rank
+    return len(LAYERS)  # modbench's own __init__ and __main__: the top
+
+
+def test_imports_run_one_way_through_the_layers():
+    graph = import_graph()
+    assert all(layer(m) < len(LAYERS) for m in graph if m not in ("modbench", "modbench.__main__"))
+    upward = sorted(f"{m} -> {i}" for m, imported in graph.items() for i in imported if layer(i) > layer(m))
+    assert upward == []
+
+
+def test_the_layer_check_sees_an_upward_import():
+    assert layer("modbench.core.spec") < layer("modbench.learn.ddpg") < layer("modbench.cli")
+    assert layer("modbench.tasks.fetch") == layer("modbench.learn.training")

@@ -9,9 +9,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from modbench import metrics
-from modbench.analysis import ArmCurves, ResultSet, ScenarioInfo, aggregates
-from modbench.stats import (
+from modbench.analysis import metrics
+from modbench.analysis.results import ArmCurves, ResultSet, ScenarioInfo, aggregates
+from modbench.analysis.stats import (
     NO_INTERVAL,
     bootstrap_ci,
     bootstrap_two_sample_ci,

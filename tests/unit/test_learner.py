@@ -7,12 +7,12 @@ import pytest
 import torch
 from run_state import assert_same_state
 
-from modbench.agents import Budget, make_agent
-from modbench.ddpg import DDPGConfig, DDPGLearner
-from modbench.errors import ModbenchError
-from modbench.modules import sparse_reward
-from modbench.normalizer import Normalizer
-from modbench.replay import HERBuffer, Segment
+from modbench.core.errors import ModbenchError
+from modbench.core.modules import sparse_reward
+from modbench.learn.agents import Budget, make_agent
+from modbench.learn.ddpg import DDPGConfig, DDPGLearner
+from modbench.learn.normalizer import Normalizer
+from modbench.learn.replay import HERBuffer, Segment
 
 
 def _segment(length, start=0.0, obs_dim=2):

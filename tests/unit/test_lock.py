@@ -13,10 +13,10 @@ from pathlib import Path
 
 import pytest
 
-from modbench.errors import ModbenchError
-from modbench.matrix import load_matrix
-from modbench.runner import run_matrix
-from modbench.store import (
+from modbench.core.errors import ModbenchError
+from modbench.experiments.matrix import load_matrix
+from modbench.experiments.runner import run_matrix
+from modbench.experiments.store import (
     CONFIG_FILE,
     DONE_FILE,
     ERROR_FILE,
@@ -39,7 +39,7 @@ test_episodes = 1
 """
 HOLD = """import sys
 from pathlib import Path
-from modbench.store import locked_results
+from modbench.experiments.store import locked_results
 with locked_results(Path(sys.argv[1])):
     print("locked", flush=True)
     sys.stdin.read()
@@ -121,7 +121,10 @@ def test_a_stale_lock_of_a_dead_process_is_taken_over_with_a_warning(tmp_path, c
     dead = _dead_pid()
     stale = {"command": "modbench run", "pid": dead, "host": socket.gethostname(), "since": "2024-01-01"}
     (tmp_path / LOCK_FILE).write_text(json.dumps(stale))
-    with caplog.at_level(logging.WARNING, logger="modbench.store"), locked_results(tmp_path) as lock:
+    with (
+        caplog.at_level(logging.WARNING, logger="modbench.experiments.store"),
+        locked_results(tmp_path) as lock,
+    ):
         assert json.loads(lock.read_text())["pid"] == os.getpid()
     warnings = [r.getMessage() for r in caplog.records if r.levelno == logging.WARNING]
     assert len(warnings) == 1 and "stale lock" in warnings[0] and f"pid {dead} " in warnings[0]

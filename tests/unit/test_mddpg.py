@@ -6,11 +6,11 @@ import pickle
 import numpy as np
 import pytest
 
-from modbench.agents import Budget, make_agent
-from modbench.errors import ModbenchError
-from modbench.matrix import RunSpec
-from modbench.repository import ModuleRepository, RepositoryError
-from modbench.runner import run_one
+from modbench.core.errors import ModbenchError
+from modbench.experiments.matrix import RunSpec
+from modbench.experiments.runner import run_one
+from modbench.learn.agents import Budget, make_agent
+from modbench.mddpg.repository import ModuleRepository, RepositoryError
 
 TINY = Budget(epochs=1, cycles=1, updates_per_cycle=2, test_episodes=2)
 SMALL_NETS = {"hidden": (16, 16), "batch_size": 16}
@@ -63,7 +63,7 @@ def test_hard_transfer_copies_the_most_similar_module_of_another_task(toy_repo):
 
 def _initialized_learners(monkeypatch, **settings):
     """M-DDPG's module learners on ToyPush right after transfer (no training): {module: learner}."""
-    import modbench.mddpg
+    import modbench.mddpg.agent
 
     seen = {}
 
@@ -71,7 +71,7 @@ def _initialized_learners(monkeypatch, **settings):
         seen.update(zip([v.spec.name for v in controller.views], controller.learners, strict=True))
         return []
 
-    monkeypatch.setattr(modbench.mddpg, "train_loop", no_training)
+    monkeypatch.setattr(modbench.mddpg.agent, "train_loop", no_training)
     make_agent("mddpg", **SMALL_NETS, **settings).train("modbench/ToyPush-v0", TINY, seed=1)
     return seen
 
@@ -112,7 +112,7 @@ def test_copied_module_acts_exactly_like_the_stored_one(toy_repo, monkeypatch):
 def test_soft_average_transfer_is_the_score_weighted_mean_of_the_stored_modules(
     toy_repo, tmp_path, monkeypatch
 ):
-    from modbench.ddpg import learner_tensors
+    from modbench.learn.ddpg import learner_tensors
 
     repo = _copy_repo(toy_repo, tmp_path / "repo")
     make_agent("mddpg", transfer="none", save_to=str(repo), **SMALL_NETS).train(
@@ -231,10 +231,10 @@ def test_malformed_descriptor_is_reported_by_name(toy_repo, tmp_path):
 
 
 def test_each_module_learns_only_from_its_own_segment():
-    from modbench.mddpg import ModularController
-    from modbench.modules import Composer
-    from modbench.registry import task_spec
-    from modbench.training import Episode
+    from modbench.core.modules import Composer
+    from modbench.core.registry import task_spec
+    from modbench.learn.training import Episode
+    from modbench.mddpg.agent import ModularController
 
     spec = task_spec("modbench/ToyPush-v0")
     views = Composer(spec).views

@@ -7,8 +7,8 @@ import math
 import numpy as np
 import pytest
 
-from modbench import metrics
-from modbench.stats import bootstrap_two_sample_ci
+from modbench.analysis import metrics
+from modbench.analysis.stats import bootstrap_two_sample_ci
 
 X = np.array([0.0, 1.0, 2.0, 3.0])  # epochs
 TRANSFER = np.array([[0.2, 0.6, 0.8, 1.0], [0.4, 0.4, 0.6, 0.8]])  # 2 seeds

@@ -1,9 +1,9 @@
 import numpy as np
 import pytest
 
-from modbench.modules import BEHIND_OBJECT_OFFSET, Composer, ModuleView
-from modbench.registry import make_task, task_spec
-from modbench.spec import ModuleSpec
+from modbench.core.modules import BEHIND_OBJECT_OFFSET, Composer, ModuleView
+from modbench.core.registry import make_task, task_spec
+from modbench.core.spec import ModuleSpec
 from modbench.tasks.toy import CONTACT
 
 PUSH = task_spec("modbench/ToyPush-v0")

@@ -5,7 +5,7 @@ import types
 
 import pytest
 
-from modbench import perf
+from modbench.dev import perf
 
 
 def test_the_update_floor_counts_every_matrix_product_of_the_update():

@@ -8,17 +8,17 @@ import numpy as np
 import pytest
 from safetensors.numpy import load_file, save_file
 
-from modbench.agents import Budget
 from modbench.baselines.ddpg_her import MonolithicController
 from modbench.baselines.pretraining import CANONICAL_DIM, CanonicalController
-from modbench.ddpg import DDPGConfig, DDPGLearner
-from modbench.filmstrip import FRAME_EVERY, MAX_FRAMES, filmstrips, frame_stride
-from modbench.mddpg import ModularController
-from modbench.modules import Composer
-from modbench.policies import PolicyController, PolicyFileError, load_policy
-from modbench.registry import make_task, task_spec
-from modbench.store import POLICY_FILE
-from modbench.training import eval_seed, run_episode, train_loop
+from modbench.core.modules import Composer
+from modbench.core.registry import make_task, task_spec
+from modbench.experiments.store import POLICY_FILE
+from modbench.learn.agents import Budget
+from modbench.learn.ddpg import DDPGConfig, DDPGLearner
+from modbench.learn.policies import PolicyController, PolicyFileError, load_policy
+from modbench.learn.training import eval_seed, run_episode, train_loop
+from modbench.mddpg.agent import ModularController
+from modbench.reporting.filmstrip import FRAME_EVERY, MAX_FRAMES, filmstrips, frame_stride
 
 CONFIG = DDPGConfig(hidden=(16, 16), batch_size=16)
 TINY = Budget(epochs=2, cycles=2, updates_per_cycle=3, test_episodes=2)
@@ -118,8 +118,8 @@ def test_a_file_that_is_not_safetensors_is_refused(tmp_path):
 
 
 def test_a_multi_task_actor_is_not_kept_and_the_run_still_finishes(tmp_path):
-    from modbench.cli import train_spec
-    from modbench.runner import run_one
+    from modbench.experiments.matrix import train_spec
+    from modbench.experiments.runner import run_one
 
     settings = {"sources": ["modbench/ToyReach-v0"], "hidden": [16, 16], "batch_size": 16}
     spec = train_spec("mtl_onehot", settings, TASK, TINY, 0)
@@ -148,8 +148,8 @@ def test_the_toy_renders_the_table_from_above():
 
 
 def _run_folder(tmp_path, name, agent="mddpg"):
-    from modbench.cli import train_spec
-    from modbench.runner import run_one
+    from modbench.experiments.matrix import train_spec
+    from modbench.experiments.runner import run_one
 
     spec = train_spec(agent, {"hidden": [16, 16], "batch_size": 16}, TASK, TINY, 0)
     run_one(spec, tmp_path / name, None, **spec.config())

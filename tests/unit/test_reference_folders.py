@@ -5,8 +5,8 @@ import pathlib
 
 import pytest
 
-from modbench.analysis import load_result_set
-from modbench.store import DONE_FILE, finished_curve
+from modbench.analysis.results import load_result_set
+from modbench.experiments.store import DONE_FILE, finished_curve
 
 REFERENCE = pathlib.Path(__file__).resolve().parents[2] / "reports" / "reference"
 RUN_FOLDERS = sorted({config.parent.parent for config in REFERENCE.rglob("config.json")})

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import pytest
 
-from modbench.analysis import MetricRow
-from modbench.regress import compare, gated_rows, tolerance
+from modbench.analysis.regress import compare, gated_rows, tolerance
+from modbench.analysis.results import MetricRow
 
 
 def row(metric: str, value: float, low: float, high: float, quantity: str = "reach_object") -> MetricRow:
@@ -73,8 +73,8 @@ def _reference_file(tmp_path, **changes):
     ],
 )  # fmt: skip
 def test_a_reference_that_would_let_anything_pass_is_refused(tmp_path, changes, message):
-    from modbench.errors import ModbenchError
-    from modbench.regress import read_reference
+    from modbench.analysis.regress import read_reference
+    from modbench.core.errors import ModbenchError
 
     with pytest.raises(ModbenchError) as error:
         read_reference(_reference_file(tmp_path, **changes), "ci")

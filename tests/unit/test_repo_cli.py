@@ -5,7 +5,7 @@ import sys
 
 import pytest
 
-from modbench.agents import Budget, make_agent
+from modbench.learn.agents import Budget, make_agent
 
 TINY = Budget(epochs=1, cycles=1, updates_per_cycle=2, test_episodes=2)
 
@@ -59,8 +59,8 @@ def test_similarity_ranks_stored_modules_for_each_module(repo):
 
 
 def test_a_probed_ranking_sorts_by_the_mean_of_similarity_and_probe(repo):
-    from modbench.repository import ModuleRepository
-    from modbench.similarity import Match, probed_ranking
+    from modbench.mddpg.repository import ModuleRepository
+    from modbench.mddpg.similarity import Match, probed_ranking
 
     first, second = ModuleRepository(repo).descriptors()[:2]  # two stored modules
     # the first is more similar by its descriptor, but only the second's actor succeeds zero-shot

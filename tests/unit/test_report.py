@@ -12,10 +12,10 @@ import sys
 import pytest
 
 from modbench.cli import main
-from modbench.matrix import load_matrix
-from modbench.reporting import build_report
-from modbench.runner import run_matrix
-from modbench.store import DONE_FILE, ERROR_FILE
+from modbench.experiments.matrix import load_matrix
+from modbench.experiments.runner import run_matrix
+from modbench.experiments.store import DONE_FILE, ERROR_FILE
+from modbench.reporting.build import build_report
 
 pytestmark = pytest.mark.slow
 
@@ -172,7 +172,7 @@ def test_headless_chromium_renders_the_html(smoke_results, tmp_path):
 
 
 def test_a_failed_render_leaves_the_previous_report_as_it_was(smoke_results, tmp_path, monkeypatch):
-    import modbench.reporting
+    import modbench.reporting.build
 
     root = tmp_path / "results"
     shutil.copytree(smoke_results, root)
@@ -184,7 +184,7 @@ def test_a_failed_render_leaves_the_previous_report_as_it_was(smoke_results, tmp
         path.write_bytes(b"%PDF half a document")
         raise RuntimeError("the PDF renderer crashed")
 
-    monkeypatch.setattr(modbench.reporting, "_write_pdf", failing_pdf)
+    monkeypatch.setattr(modbench.reporting.build, "_write_pdf", failing_pdf)
     with pytest.raises(RuntimeError, match="the PDF renderer crashed"):
         build_report(root)
     after = {p.name: (p.read_bytes(), p.stat().st_mtime_ns) for p in (old.html, old.pdf, old.metrics)}

@@ -7,10 +7,10 @@ import sys
 import pytest
 from run_state import assert_same_state
 
-from modbench.errors import ModbenchError
-from modbench.matrix import load_matrix
-from modbench.runner import run_matrix
-from modbench.store import DONE_FILE, ERROR_FILE, load_results
+from modbench.core.errors import ModbenchError
+from modbench.experiments.matrix import load_matrix
+from modbench.experiments.runner import run_matrix
+from modbench.experiments.store import DONE_FILE, ERROR_FILE, load_results
 
 
 def _write(tmp_path, text):
@@ -173,7 +173,7 @@ def test_one_run_ends_in_the_same_state_on_the_local_and_ray_backends(tmp_path):
 
     import ray
 
-    from modbench.runner import _execute_on_ray, execute
+    from modbench.experiments.runner import _execute_on_ray, execute
 
     path = _write(
         tmp_path,

@@ -16,9 +16,9 @@ from pathlib import Path
 
 import pytest
 
-from modbench.matrix import load_matrix
-from modbench.runner import CHECKPOINTS, run_matrix
-from modbench.store import DONE_FILE, LOCK_FILE, load_results
+from modbench.experiments.matrix import load_matrix
+from modbench.experiments.runner import CHECKPOINTS, run_matrix
+from modbench.experiments.store import DONE_FILE, LOCK_FILE, load_results
 
 pytestmark = pytest.mark.slow
 

@@ -4,16 +4,16 @@ import dataclasses
 
 import pytest
 
-from modbench.errors import SpecError
-from modbench.repository import ModuleDescriptor
-from modbench.similarity import (
+from modbench.core.errors import SpecError
+from modbench.core.spec import ALL_FEATURES, REACH_FEATURES, ModuleSpec, TaskSpec, chain_edges
+from modbench.mddpg.repository import ModuleDescriptor
+from modbench.mddpg.similarity import (
     WEIGHTS,
     descriptor_similarity,
     load_skill_relatedness,
     rank,
     shipped_relatedness,
 )
-from modbench.spec import ALL_FEATURES, REACH_FEATURES, ModuleSpec, TaskSpec, chain_edges
 
 OBJECT_FEATURES = (
     "ee_pos", "object_pos", "object_rel_pos", "gripper_state", "object_rot", "object_velp", "object_velr",

@@ -2,9 +2,9 @@ import dataclasses
 
 import pytest
 
-from modbench.errors import SpecError, UnknownNameError
-from modbench.registry import task_spec
-from modbench.spec import ModuleSpec, TaskSpec
+from modbench.core.errors import SpecError, UnknownNameError
+from modbench.core.registry import task_spec
+from modbench.core.spec import ModuleSpec, TaskSpec
 
 ARM = ("ee_pos", "ee_velp")
 OBJ = ("ee_pos", "object_pos", "ee_velp")

@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from modbench.stats import bootstrap_ci, bootstrap_two_sample_ci, first_crossing
+from modbench.analysis.stats import bootstrap_ci, bootstrap_two_sample_ci, first_crossing
 
 
 def test_bootstrap_ci_of_one_seed_is_that_value():

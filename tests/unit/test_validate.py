@@ -7,11 +7,11 @@ import sys
 
 import pytest
 
-from modbench.agents import Budget, make_agent
-from modbench.ddpg import DDPGConfig
-from modbench.errors import ModbenchError
-from modbench.repository import SHIPPED, ModuleRepository
-from modbench.validate import check_device, checked
+from modbench.core.errors import ModbenchError
+from modbench.core.validate import check_device, checked
+from modbench.learn.agents import Budget, make_agent
+from modbench.learn.ddpg import DDPGConfig
+from modbench.mddpg.repository import SHIPPED, ModuleRepository
 
 
 @pytest.mark.parametrize(

@@ -17,8 +17,8 @@ import numpy as np
 import torch
 
 import modbench.tasks  # noqa: F401
-from modbench.agents import Budget, make_agent
-from modbench.registry import load_builtin_agents, register_task, task_spec
+from modbench.learn.agents import Budget, make_agent
+from modbench.core.registry import load_builtin_agents, register_task, task_spec
 
 ARM = ("ee_pos", "gripper_state", "ee_velp", "gripper_vel")
 

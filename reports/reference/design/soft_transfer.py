@@ -12,8 +12,8 @@ import numpy as np
 import torch
 
 import modbench.tasks  # noqa: F401
-from modbench.agents import Budget, make_agent
-from modbench.registry import load_builtin_agents
+from modbench.learn.agents import Budget, make_agent
+from modbench.core.registry import load_builtin_agents
 
 ARMS = {
     "hard": {"transfer": "hard"},

@@ -1,0 +1,124 @@
+"""``modbench report`` and ``modbench regress`` (the CI gate)."""
+
+from __future__ import annotations
+
+import argparse
+import shlex
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+from modbench.cli.args import (
+    add_runner_arguments,
+    print_table,
+)
+
+if TYPE_CHECKING:
+    pass
+
+from modbench.cli.runs import run_with_progress
+
+
+def cmd_report(args: argparse.Namespace) -> int:
+    from modbench.reporting.build import build_report
+
+    outputs = build_report(Path(args.results), Path(args.out) if args.out else None)
+    print(f"report: {outputs.html}\nreport: {outputs.pdf}\nmetrics: {outputs.metrics}")
+    return 0
+
+
+def cmd_regress(args: argparse.Namespace) -> int:
+    from modbench.analysis.regress import compare, read_reference, reference_document
+    from modbench.analysis.results import load_result_set, metric_rows
+    from modbench.core.files import write_json
+    from modbench.experiments.matrix import load_matrix
+
+    reference_path = Path(args.reference)
+    matrix = load_matrix(args.profile)
+    # a bad reference is refused before anything runs
+    reference = None if args.update_reference else read_reference(reference_path, matrix.name)
+    if args.arms:
+        matrix = matrix.with_arms(args.arms)
+        if reference is not None:
+            kept = [r for r in reference["rows"] if r["arm"] in args.arms]
+            print(
+                f"regress: comparing the {len(kept)} reference metric(s) of arms {', '.join(args.arms)} only"
+            )
+            reference = {**reference, "rows": kept}
+    if args.without_transfer:
+        matrix = matrix.without_transfer()
+    suffix = "-without-transfer" if args.without_transfer else ""
+    results = Path(args.results or f"results/{matrix.name}{suffix}")
+    run_with_progress(matrix, results, args)
+    result_set = load_result_set(results)
+    rows = metric_rows(result_set)
+    if result_set.missing:
+        for m in result_set.missing:
+            print(f"  missing run {m.key}: {m.reason}")
+        print(f"regress: FAILED: {len(result_set.missing)} run(s) missing; rerun to complete them")
+        return 1
+    if args.update_reference:
+        command = "modbench " + shlex.join(args.argv)
+        write_json(reference_path, reference_document(rows, result_set, command))
+        print(f"regress: wrote the reference {reference_path} ({results})")
+        return 0
+    assert reference is not None
+    lines = compare(reference, rows)
+    print_table(
+        ("scenario", "arm", "quantity", "metric", "reference [interval]", "tolerance", "measured", "status"),
+        [
+            (g.scenario, g.arm, g.quantity, g.metric, f"{g.reference:.3f} [{g.low:.3f}, {g.high:.3f}]",
+             f"{g.tolerance:.3f}", "—" if g.measured is None else f"{g.measured:.3f}", g.status)
+            for g in lines
+        ],
+    )  # fmt: skip
+    bad = [g for g in lines if g.status in ("REGRESSED", "missing")]
+    if bad:
+        names = sorted({f"{g.metric} ({g.scenario} {g.arm} {g.quantity})" for g in bad})
+        print(f"regress: FAILED: {len(bad)} of {len(lines)} metric(s) regressed: {', '.join(names)}")
+        return 1
+    print(f"regress: passed: {len(lines)} metric(s) within tolerance of {reference_path}")
+    return 0
+
+
+def add_parsers(sub: Any) -> None:
+    """Add the report, regress commands to the subparsers ``sub``."""
+    p = sub.add_parser(
+        "report",
+        help="write report.html, report.pdf and metrics.json for a results folder",
+        description="Compute the transfer metrics (jumpstart, asymptotic performance, area under the "
+        "success curve, transfer ratio, forward transfer, time to 60% success and its reduction, "
+        "per task and per module, with 95% bootstrap intervals over seeds; IQM and probability of "
+        "improvement across scenarios) and render them, with the learning curves, the thesis' claims "
+        "and the provenance, into one self-contained HTML file and the same content as PDF.",
+    )
+    p.add_argument("results", help="results folder written by 'modbench run' (e.g. results/smoke)")
+    p.add_argument("--out", help="folder of the report files (default: the results folder)")
+    p.set_defaults(func=cmd_report)
+
+    p = sub.add_parser(
+        "regress",
+        help="CI gate: run (or reuse) a profile and compare its transfer metrics with a reference",
+        description="Run the profile's matrix (finished runs are reused), compute its transfer metrics "
+        "and compare each with the committed reference: a metric regresses when it falls below the "
+        "reference value by more than the tolerance taken from the reference's interval "
+        "(at least 0.05, or 10% for the transfer ratio). Exits 1 on a regression or a missing run.",
+    )
+    p.add_argument("--profile", default="ci", help="matrix profile or file (default ci)")
+    p.add_argument("--reference", required=True, help="reference JSON, e.g. reports/reference/gate/ci.json")
+    p.add_argument(
+        "--results", help="results folder (default results/PROFILE, or results/PROFILE-without-transfer)"
+    )
+    p.add_argument(
+        "--update-reference", action="store_true",
+        help="write the measured metrics as the new reference (with this command) instead of comparing",
+    )  # fmt: skip
+    p.add_argument(
+        "--arms", nargs="+", metavar="ARM",
+        help="run and compare only these arms of the profile (default: all of them)",
+    )  # fmt: skip
+    p.add_argument(
+        "--without-transfer", action="store_true",
+        help="run every mddpg arm with transfer none and no sources (the gate must then fail)",
+    )  # fmt: skip
+    add_runner_arguments(p)
+    p.set_defaults(func=cmd_regress)

@@ -1,0 +1,214 @@
+"""Decompositions as data: a task's modules and module graph, declared in TOML and chosen by name.
+
+The thesis (section 4.1) decomposes Push into "reach the object" then "push it to the goal"; how
+to draw that line (at the object's centre, at a pre-push point behind it, once the object is
+between the fingers) decides whether transfer helps, so a task ships several named
+decompositions and an arm picks one (the agent setting ``decomposition``). The adapters'
+default modules are the ``centre`` decomposition (the thesis-literal one).
+
+A decomposition file holds ``[[decomposition]]`` tables::
+
+    [[decomposition]]
+    name = "behind"                      # unique per task
+    description = "..."
+    tasks = ["modbench/FetchPush-v0"]    # the task ids it applies to
+    edges = [["reach_object", "push"]]   # optional; default: each module hands over to the next
+
+    [[decomposition.module]]             # in graph order, the first one acts first
+    name = "reach_object"
+    skill = "reach"
+    features = "reach"                   # a list of canonical features, or a named set (FEATURE_SETS)
+    achieved = "ee_pos"
+    subgoal = "behind_object"            # a key of modbench.core.spec.SUBGOAL_SOURCES
+    success_threshold = 0.03             # optional, metres (default 0.05)
+    handover = "subgoal_reached"         # optional, a key of modbench.core.spec.HANDOVER_CONDITIONS
+    handover_threshold = 0.03            # optional, metres (default 0.05)
+    handback_threshold = 0.1             # optional: control returns to the previous module when the
+    handback_steps = 5                   #   object stays this far from the gripper this many steps
+
+Errors name the file and the key. ``decomposed(spec, choice)`` gives the task spec with the
+chosen decomposition's modules; ``choice`` is a shipped name, a file (``my.toml``, if it holds
+one decomposition for the task) or ``my.toml:name``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from modbench.core.errors import SpecError, UnknownNameError
+from modbench.core.spec import ALL_FEATURES, ARM_FEATURES, REACH_FEATURES, ModuleSpec, TaskSpec, chain_edges
+from modbench.core.validate import read_toml, refuse_unknown_keys
+
+#: The decomposition every task starts with (the thesis-literal one).
+DEFAULT = "centre"
+#: Named feature sets a module's ``features`` may give instead of a list.
+FEATURE_SETS: dict[str, tuple[str, ...]] = {"all": ALL_FEATURES, "arm": ARM_FEATURES, "reach": REACH_FEATURES}
+DECOMPOSITION_KEYS = {"name", "description", "tasks", "edges", "module"}
+MODULE_KEYS = {f.name for f in dataclasses.fields(ModuleSpec)}
+REQUIRED_MODULE_KEYS = {"name", "skill", "features", "achieved", "subgoal"}
+
+
+@dataclass(frozen=True)
+class Decomposition:
+    """One named decomposition: modules (in graph order) and edges, for the tasks it names."""
+
+    name: str
+    description: str
+    tasks: tuple[str, ...]
+    modules: tuple[ModuleSpec, ...]
+    edges: tuple[tuple[str, str], ...]
+    source: str  # the file it was read from
+
+    def apply(self, spec: TaskSpec) -> TaskSpec:
+        """``spec`` with this decomposition's modules and edges (validated against its features)."""
+        try:
+            return dataclasses.replace(spec, modules=self.modules, edges=self.edges, decomposition=self.name)
+        except SpecError as error:
+            raise SpecError(f"{self.source}: decomposition {self.name!r}: {error}") from None
+
+
+def _module(table: Any, where: str) -> ModuleSpec:
+    if not isinstance(table, dict):
+        raise SpecError(f"{where}: must be a table")
+    refuse_unknown_keys(table, MODULE_KEYS, where, SpecError)
+    missing = sorted(REQUIRED_MODULE_KEYS - set(table))
+    if missing:
+        raise SpecError(f"{where}: missing key(s) {missing}")
+    fields = dict(table)
+    features = fields["features"]
+    if isinstance(features, str):
+        if features not in FEATURE_SETS:
+            raise SpecError(
+                f"{where}.features: unknown feature set {features!r}; choose one of {sorted(FEATURE_SETS)} "
+                "or give a list of canonical features"
+            )
+        fields["features"] = FEATURE_SETS[features]
+    elif isinstance(features, list) and all(isinstance(f, str) for f in features):
+        fields["features"] = tuple(features)
+    else:
+        raise SpecError(f"{where}.features: must be a list of feature names or a feature set name")
+    try:
+        return ModuleSpec(**fields)
+    except (SpecError, TypeError) as error:
+        raise SpecError(f"{where}: {error}") from None
+
+
+def _decomposition(table: Any, where: str, source: str) -> Decomposition:
+    if not isinstance(table, dict):
+        raise SpecError(f"{where}: must be a table")
+    refuse_unknown_keys(table, DECOMPOSITION_KEYS, where, SpecError)
+    name, tasks = table.get("name"), table.get("tasks")
+    if not isinstance(name, str) or not name:
+        raise SpecError(f"{where}.name: every decomposition needs a name")
+    where = f"{where} ({name})"
+    if not isinstance(tasks, list) or not tasks or not all(isinstance(t, str) for t in tasks):
+        raise SpecError(f"{where}.tasks: must be a non-empty list of task ids")
+    raw_modules = table.get("module")
+    if not isinstance(raw_modules, list) or not raw_modules:
+        raise SpecError(f"{where}.module: a decomposition needs at least one [[decomposition.module]]")
+    modules = tuple(_module(m, f"{where}.module[{i}]") for i, m in enumerate(raw_modules))
+    raw_edges = table.get("edges")
+    if raw_edges is None:
+        edges = chain_edges(modules)
+    elif isinstance(raw_edges, list) and all(
+        isinstance(e, list) and len(e) == 2 and all(isinstance(n, str) for n in e) for e in raw_edges
+    ):
+        edges = tuple((a, b) for a, b in raw_edges)
+    else:
+        raise SpecError(f"{where}.edges: must be a list of [from, to] module names")
+    names = {m.name for m in modules}
+    for a, b in edges:
+        if a not in names or b not in names:
+            raise SpecError(f"{where}.edges: edge {a!r} -> {b!r} names a module that is not declared")
+    return Decomposition(name, str(table.get("description", "")), tuple(tasks), modules, edges, source)
+
+
+def load_decompositions(path: Path) -> list[Decomposition]:
+    """Every decomposition of the file ``path``, parsed and checked (not yet against a task)."""
+    data = read_toml(path, "decomposition file", SpecError)
+    refuse_unknown_keys(data, {"decomposition"}, str(path), SpecError)
+    tables = data.get("decomposition")
+    if not isinstance(tables, list) or not tables:
+        raise SpecError(f"{path}: no [[decomposition]] table")
+    out = [_decomposition(t, f"{path}: decomposition[{i}]", str(path)) for i, t in enumerate(tables)]
+    seen: set[tuple[str, str]] = set()
+    for d in out:
+        for task in d.tasks:
+            if (task, d.name) in seen:
+                raise SpecError(f"{path}: decomposition {d.name!r} is declared twice for {task}")
+            seen.add((task, d.name))
+    return out
+
+
+class DecompositionCatalog:
+    """The decompositions of one or more files, looked up by task and name."""
+
+    def __init__(self) -> None:
+        self.files: list[Path] = []  # the files added so far
+        self._by_task: dict[str, dict[str, Decomposition]] = {}
+
+    def add(self, decompositions: list[Decomposition]) -> None:
+        for d in decompositions:
+            for task in d.tasks:
+                named = self._by_task.setdefault(task, {})
+                if d.name in named:
+                    where = named[d.name].source
+                    raise SpecError(f"{d.source}: decomposition {d.name!r} of {task} is already in {where}")
+                named[d.name] = d
+
+    def names(self, task_id: str) -> list[str]:
+        """The decompositions of ``task_id``, the default first."""
+        return sorted(self._by_task.get(task_id, {}), key=lambda n: (n != DEFAULT, n))
+
+    def get(self, task_id: str, name: str) -> Decomposition:
+        named = self._by_task.get(task_id, {})
+        if name not in named:
+            raise UnknownNameError(f"decomposition of {task_id}", name, self.names(task_id))
+        return named[name]
+
+    def modules(self, task_id: str, name: str = DEFAULT) -> tuple[ModuleSpec, ...]:
+        return self.get(task_id, name).modules
+
+
+_CATALOG = DecompositionCatalog()
+
+
+def register_decompositions(path: Path) -> None:
+    """Add the decompositions of ``path`` (the adapters' own files) to the shipped catalogue."""
+    if path not in _CATALOG.files:
+        _CATALOG.files.append(path)
+        _CATALOG.add(load_decompositions(path))
+
+
+def shipped() -> DecompositionCatalog:
+    return _CATALOG
+
+
+def resolve(task_id: str, choice: str) -> Decomposition:
+    """The decomposition ``choice`` of ``task_id``: a shipped name, ``file.toml`` or ``file.toml:name``."""
+    if not choice.endswith(".toml") and ".toml:" not in choice:
+        return _CATALOG.get(task_id, choice)
+    file, _, name = choice.partition(".toml")
+    path = Path(file + ".toml")
+    name = name.removeprefix(":")
+    declared = [d for d in load_decompositions(path) if task_id in d.tasks]
+    found = [d for d in declared if d.name == name] if name else declared
+    if len(found) != 1:
+        names = sorted(d.name for d in declared) or "none"
+        if len(found) > 1:
+            raise SpecError(
+                f"{path}: several decompositions for {task_id} ({names}); name one as '{path}:NAME'"
+            )
+        wanted = f"decomposition {name!r}" if name else "decomposition"
+        raise SpecError(f"{path}: no {wanted} for {task_id} (declared for it: {names})")
+    return found[0]
+
+
+def decomposed(spec: TaskSpec, choice: str | None) -> TaskSpec:
+    """``spec`` decomposed as ``choice`` (None or the task's current one: ``spec`` unchanged)."""
+    if choice is None or choice == spec.decomposition:
+        return spec
+    return resolve(spec.id, choice).apply(spec)

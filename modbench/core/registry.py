@@ -1,0 +1,47 @@
+"""The one registry of tasks: modbench's own specs, also registered with Gymnasium.
+
+``gymnasium.make("modbench/FetchPush-v0")`` works once ``modbench.tasks`` has been imported
+(``import modbench.tasks``). The registry imports no task and no agent: ``modbench.experiments.builtins``
+imports the bundled ones, which register themselves.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import gymnasium
+
+from modbench.core.errors import UnknownNameError
+from modbench.core.modules import Composer
+from modbench.core.spec import TaskSpec
+
+_TASKS: dict[str, TaskSpec] = {}
+
+
+def register_task(spec: TaskSpec, entry_point: str, kwargs: dict[str, Any] | None = None) -> None:
+    """Register ``spec`` under ``spec.id`` here and with Gymnasium (idempotent for equal specs)."""
+    Composer(spec)  # builds every module view: fails early on an inconsistent spec
+    gymnasium.register(
+        id=spec.id,
+        entry_point=entry_point,
+        max_episode_steps=spec.max_episode_steps,
+        kwargs=dict(kwargs or {}),
+    )
+    _TASKS[spec.id] = spec
+
+
+def task_ids() -> list[str]:
+    return sorted(_TASKS)
+
+
+def task_spec(task_id: str) -> TaskSpec:
+    try:
+        return _TASKS[task_id]
+    except KeyError:
+        raise UnknownNameError("task", task_id, task_ids()) from None
+
+
+def make_task(task_id: str, **kwargs: Any) -> gymnasium.Env:
+    """``gymnasium.make`` of a registered modbench task (with its TimeLimit)."""
+    task_spec(task_id)
+    return gymnasium.make(task_id, **kwargs)

@@ -1,0 +1,291 @@
+"""Experiment matrices as data: scenarios x arms x seeds at one budget, parsed from TOML.
+
+A matrix file (see ``modbench/experiments/profiles/*.toml``) has the keys ``name``, ``description``,
+``scenarios`` (names from the scenario files), optional ``arms`` (to keep only some arms),
+``seeds``, a ``[budget]`` table (the fields of ``modbench.learn.agents.Budget``), an optional
+``[arm_budget.ARM]`` table per arm whose budget differs (its fields replace the matrix budget's for
+that arm: a cap of 100 epochs for DDPG+HER where the M-DDPG arms stop at 60, say) and an optional
+``[settings]`` table merged into every arm's settings. Everything is validated on load: an
+unknown key, scenario, arm or a bad value is refused with the file, the key and the choices.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from modbench.core.decompose import decomposed
+from modbench.core.errors import ModbenchError
+from modbench.core.registry import task_spec
+from modbench.core.validate import MAX_SEED, is_plain_name, read_toml, refuse_unknown_keys
+from modbench.experiments.scenarios import Scenario, load_scenarios, parse_scenarios
+from modbench.learn.agents import Budget
+
+PROFILES = Path(__file__).resolve().parent / "profiles"
+MATRIX_KEYS = {
+    "name", "description", "scenarios", "scenario", "scenario_files", "arms", "seeds", "budget", "arm_budget",
+    "settings",
+}  # fmt: skip
+BUDGET_KEYS = {f.name for f in dataclasses.fields(Budget)}
+
+
+@dataclass(frozen=True)
+class RunSpec:
+    """One run of a matrix: an arm of a scenario, with one seed, at the matrix's budget."""
+
+    scenario: str
+    arm: str
+    agent: str
+    task: str
+    seed: int
+    budget: Budget
+    settings: dict[str, Any] = field(default_factory=dict, hash=False)
+
+    def config(self) -> dict[str, Any]:
+        return {
+            "scenario": self.scenario, "arm": self.arm, "agent": self.agent, "task": self.task,
+            "seed": self.seed, "budget": self.budget.record(), "settings": self.settings,
+        }  # fmt: skip
+
+    @property
+    def key(self) -> str:
+        """Deterministic run id: scenario, arm, seed and a hash of the resolved config."""
+        digest = hashlib.sha256(json.dumps(self.config(), sort_keys=True).encode()).hexdigest()[:10]
+        return f"{self.scenario}.{self.arm}.seed{self.seed}.{digest}"
+
+
+@dataclass(frozen=True)
+class Matrix:
+    name: str
+    description: str
+    scenarios: tuple[Scenario, ...]
+    seeds: tuple[int, ...]
+    budget: Budget
+    arms: tuple[str, ...] | None = None
+    settings: dict[str, Any] = field(default_factory=dict, hash=False)
+    arm_budgets: dict[str, Budget] = field(default_factory=dict, hash=False)  # arm name -> its own budget
+
+    def budget_of(self, arm: str) -> Budget:
+        return self.arm_budgets.get(arm, self.budget)
+
+    def runs(self) -> list[RunSpec]:
+        """Every run: scenario by scenario, arms in the order of ``arms`` when the matrix names them
+        (else the scenario's), seeds innermost."""
+        out = []
+        for scenario in self.scenarios:
+            order = self.arms
+            arms = [a for a in scenario.arms if order is None or a.name in order]
+            if order is not None:
+                arms.sort(key=lambda a: order.index(a.name))
+            for arm in arms:
+                settings = {**self.settings, **arm.settings}
+                for seed in self.seeds:
+                    out.append(
+                        RunSpec(
+                            scenario.name,
+                            arm.name,
+                            arm.agent,
+                            scenario.target,
+                            seed,
+                            self.budget_of(arm.name),
+                            settings,
+                        )  # fmt: skip
+                    )
+        return out
+
+    def manifest(self) -> dict[str, Any]:
+        """What a results folder was meant to hold (``matrix.json``): the report compares it with
+        the finished runs, so that a missing run is named instead of silently averaged away."""
+        return {
+            "name": self.name,
+            "description": self.description,
+            "seeds": list(self.seeds),
+            "budget": self.budget.record(),
+            **({"arm_budget": {a: b.record() for a, b in self.arm_budgets.items()}} if self.arm_budgets
+               else {}),
+            "scenarios": [
+                {"name": s.name, "description": s.description, "target": s.target,
+                 "arms": [{"name": a.name, "agent": a.agent, **({"twin": a.twin} if a.twin else {})}
+                          for a in s.arms if self.arms is None or a.name in self.arms],
+                 **({"thesis": s.thesis.record()} if s.thesis else {}),
+                 **({"reference": s.reference} if s.reference else {}),
+                 **({"compare": [list(p) for p in s.compare]} if s.compare else {})}
+                for s in self.scenarios
+            ],
+            "runs": [{"key": r.key, "scenario": r.scenario, "arm": r.arm, "seed": r.seed}
+                     for r in self.runs()],
+        }  # fmt: skip
+
+    def with_arms(self, arms: list[str]) -> Matrix:
+        """The same matrix keeping only ``arms`` (names of its scenarios' arms)."""
+        valid = sorted(
+            {a.name for s in self.scenarios for a in s.arms if self.arms is None or a.name in self.arms}
+        )
+        unknown = [a for a in arms if a not in valid]
+        if unknown:
+            raise ModbenchError(f"matrix {self.name}: unknown arm(s) {unknown}; it has: {', '.join(valid)}")
+        return dataclasses.replace(self, arms=tuple(arms))
+
+    def without_transfer(self) -> Matrix:
+        """The same matrix with every M-DDPG arm learning from scratch (transfer ``none``, no
+        sources): what the regression gate must catch as a regression."""
+        scenarios = tuple(
+            dataclasses.replace(
+                s,
+                arms=tuple(
+                    dataclasses.replace(a, settings={**a.settings, "transfer": "none", "sources": {}})
+                    if a.agent == "mddpg" else a
+                    for a in s.arms
+                ),
+            )
+            for s in self.scenarios
+        )  # fmt: skip
+        return dataclasses.replace(self, scenarios=scenarios)
+
+
+def resolve_matrix_path(name_or_path: str) -> Path:
+    """A matrix file, or the name of a shipped profile (``smoke``, ...)."""
+    path = Path(name_or_path)
+    if path.suffix == ".toml" or path.exists():
+        return path
+    profile = PROFILES / f"{name_or_path}.toml"
+    if not profile.exists():
+        choices = ", ".join(sorted(p.stem for p in PROFILES.glob("*.toml")))
+        raise ModbenchError(f"no matrix file or profile {name_or_path!r}; profiles: {choices}")
+    return profile
+
+
+def train_spec(agent: str, settings: dict[str, Any], task: str, budget: Budget, seed: int) -> RunSpec:
+    """The one-run matrix of ``modbench train``: scenario the task's name, arm the agent."""
+    return RunSpec(task.split("/")[-1], agent, agent, task, seed, budget, settings)
+
+
+def load_matrix(name_or_path: str) -> Matrix:
+    path = resolve_matrix_path(name_or_path)
+    data = read_toml(path, "matrix")
+    data.setdefault("name", path.stem)
+    return matrix_from_table(data, str(path), base=path.parent)
+
+
+def scenario_matrix(scenario: str, seeds: list[int], budget: dict[str, Any]) -> Matrix:
+    """The in-memory matrix of ``modbench run --scenario``: every arm of one shipped scenario, the
+    given seeds and budget fields (the others at ``Budget``'s defaults); named after the scenario."""
+    return matrix_from_table(
+        {"name": scenario, "scenarios": [scenario], "seeds": seeds, "budget": budget}, "--scenario"
+    )
+
+
+def matrix_from_table(data: dict[str, Any], where: str, base: Path | None = None) -> Matrix:
+    """A matrix from its table (a matrix file's TOML, or one made in memory); errors name ``where``.
+
+    Its scenarios are the shipped ones, those of the files ``scenario_files`` names (relative to
+    ``base``, the matrix file's folder) and its own ``[scenario.NAME]`` tables; ``scenarios`` picks
+    among them (default: the matrix's own and its files'). A name may be defined once."""
+    refuse_unknown_keys(data, MATRIX_KEYS, where)
+    known = load_scenarios()
+    own = _own_scenarios(data, where, base or Path.cwd(), known)
+    known = {**known, **own}
+    names = data.get("scenarios", list(own))
+    if not isinstance(names, list) or not names:
+        raise ModbenchError(f"{where}: scenarios must be a non-empty list; choose from: {', '.join(known)}")
+    for name in names:
+        if name not in known:
+            raise ModbenchError(
+                f"{where}: scenarios: unknown scenario {name!r}; choose from: {', '.join(known)}"
+            )
+    repeated = sorted({n for n in names if names.count(n) > 1})
+    if repeated:
+        raise ModbenchError(
+            f"{where}: scenarios: {repeated} listed more than once (each is run once per seed)"
+        )
+    scenarios = tuple(known[n] for n in names)
+    arms = data.get("arms")
+    if arms is not None:
+        if not isinstance(arms, list) or not arms or not all(isinstance(a, str) for a in arms):
+            raise ModbenchError(f"{where}: arms must be a non-empty list of arm names, got {arms!r}")
+        valid = sorted({a.name for s in scenarios for a in s.arms})
+        bad = [a for a in arms if a not in valid]
+        if bad:
+            raise ModbenchError(
+                f"{where}: arms: unknown arm(s) {bad}; the scenarios have: {', '.join(valid)}"
+            )
+        arms = tuple(arms)
+    seeds = data.get("seeds", [0])
+    if (
+        not isinstance(seeds, list)
+        or not seeds
+        or any(type(s) is not int or not 0 <= s <= MAX_SEED for s in seeds)
+    ):
+        raise ModbenchError(
+            f"{where}: seeds must be a non-empty list of integers in [0, 2**63 - 1], got {seeds!r}"
+        )
+    if len(set(seeds)) != len(seeds):
+        raise ModbenchError(f"{where}: seeds: {seeds!r} repeats a seed (a repeated run is not another seed)")
+    name = data.get("name")
+    if not isinstance(name, str) or not is_plain_name(name):  # it names the results folder: never a path
+        raise ModbenchError(
+            f"{where}: name must be a plain name (letters, digits, '_', '.', '-'; it names the results "
+            f"folder results/NAME), got {name!r}"
+        )
+    budget_table = data.get("budget", {})
+    budget = _budget(budget_table, f"{where}: budget")
+    arm_tables = data.get("arm_budget", {})
+    if not isinstance(arm_tables, dict):
+        raise ModbenchError(f"{where}: arm_budget must be a table of [arm_budget.ARM] tables")
+    all_arms = sorted({a.name for s in scenarios for a in s.arms})
+    arm_budgets = {}
+    for arm, table in arm_tables.items():
+        if arm not in all_arms:
+            raise ModbenchError(
+                f"{where}: arm_budget: unknown arm {arm!r}; the scenarios have: {', '.join(all_arms)}"
+            )
+        if not isinstance(table, dict):
+            raise ModbenchError(f"{where}: arm_budget.{arm} must be a table of budget fields")
+        arm_budgets[arm] = _budget({**budget_table, **table}, f"{where}: arm_budget.{arm}")
+    settings = data.get("settings", {})
+    if not isinstance(settings, dict):
+        raise ModbenchError(f"{where}: settings must be a table")
+    for scenario in scenarios:  # a bad decomposition is refused before anything runs
+        for arm in scenario.arms:
+            choice = {**settings, **arm.settings}.get("decomposition")
+            if choice is not None:
+                decomposed(task_spec(scenario.target), str(choice))
+    return Matrix(
+        name, str(data.get("description", "")), scenarios, tuple(seeds), budget, arms, settings, arm_budgets,
+    )  # fmt: skip
+
+
+def _own_scenarios(
+    data: dict[str, Any], where: str, base: Path, shipped: dict[str, Scenario]
+) -> dict[str, Scenario]:
+    """The scenarios a matrix brings: from its ``scenario_files`` and its ``[scenario.NAME]`` tables."""
+    files = data.get("scenario_files", [])
+    if not isinstance(files, list) or not all(isinstance(f, str) for f in files):
+        raise ModbenchError(f"{where}: scenario_files must be a list of paths (relative to the matrix file)")
+    found: dict[str, tuple[Scenario, str]] = {}
+    sources = [(str(base / f), load_scenarios(base / f)) for f in files]
+    sources.append((f"{where}: scenario", parse_scenarios(data.get("scenario", {}), where)))
+    for source, scenarios in sources:
+        for name, scenario in scenarios.items():
+            if name in shipped:
+                raise ModbenchError(
+                    f"{source}: scenario {name!r} is a shipped scenario's name; give yours another"
+                )
+            if name in found:
+                raise ModbenchError(f"{source}: scenario {name!r} is already defined in {found[name][1]}")
+            found[name] = (scenario, source)
+    return {name: scenario for name, (scenario, _) in found.items()}
+
+
+def _budget(table: Any, where: str) -> Budget:
+    if not isinstance(table, dict):
+        raise ModbenchError(f"{where} must be a table")
+    refuse_unknown_keys(table, BUDGET_KEYS, where)
+    try:
+        return Budget(**table)
+    except ModbenchError as error:
+        raise ModbenchError(f"{where}: {error}") from None

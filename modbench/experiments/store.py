@@ -1,0 +1,362 @@
+"""Run directories: resolved config, provenance, per-epoch curve, written atomically.
+
+Every file is written to a temporary name in the same directory, then renamed, so a reader never
+sees half a file and an interrupted write leaves the previous version intact.
+
+A results folder has one writer at a time: ``locked_results(folder)`` holds an exclusive lock on
+``folder/.lock`` (``fcntl.flock``: the system releases it when the holder dies, however it dies)
+and records the holder's command, PID, host and start time in the file, for the message that
+refuses a second writer. A lock file left by a process that is gone is taken over with a warning.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import csv
+import datetime
+import errno
+import fcntl
+import io
+import json
+import logging
+import math
+import os
+import shutil
+import socket
+import sys
+import time
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+from modbench.core.errors import ModbenchError
+from modbench.core.files import atomic_write_text, write_json
+
+log = logging.getLogger(__name__)
+
+CONFIG_FILE = "config.json"
+PROVENANCE_FILE = "provenance.json"
+CURVE_FILE = "curve.csv"
+
+
+def rows_csv(rows: list[dict[str, Any]]) -> str:
+    columns = list(rows[0]) if rows else []
+    for row in rows:
+        columns += [c for c in row if c not in columns]
+    buffer = io.StringIO()
+    writer = csv.DictWriter(buffer, fieldnames=columns, lineterminator="\n")
+    writer.writeheader()
+    writer.writerows(rows)
+    return buffer.getvalue()
+
+
+def read_curve(run_dir: Path) -> list[dict[str, float]]:
+    """The rows of ``curve.csv`` as numbers; ``ValueError`` naming the problem if it is malformed."""
+    rows = _parse_curve(run_dir)
+    problem = check_curve(rows)
+    if problem is not None:
+        raise ValueError(f"{run_dir}: {problem}")
+    return rows
+
+
+# --- the results store of a matrix: one directory per run, DONE written last ---------------------
+
+DONE_FILE = "DONE"
+ERROR_FILE = "error.txt"
+LOG_FILE = "log.txt"
+RUN_INFO_FILE = "run_info.json"
+POLICY_FILE = (
+    "policy.safetensors"  # the run's final policy (modbench.learn.policies), where the agent keeps one
+)
+MATRIX_FILE = "matrix.json"  # at the root of a results folder: the runs it was meant to hold
+CORRUPT_DIR = ".corrupt"  # corrupted runs and checkpoints, moved aside by the runner
+
+
+class CorruptRunError(Exception):
+    """A run directory claims to be done but its files cannot be read."""
+
+
+def write_finished_run(
+    run_dir: Path,
+    config: dict[str, Any],
+    provenance: dict[str, Any],
+    rows: list[dict[str, Any]],
+    run_info: dict[str, Any],
+    log: str = "",
+    policy: Path | None = None,
+) -> None:
+    """Write a finished run: config, provenance, curve, run info, log and (copied from ``policy``,
+    where that file exists) its final policy, then DONE last."""
+    (run_dir / DONE_FILE).unlink(missing_ok=True)
+    (run_dir / ERROR_FILE).unlink(missing_ok=True)
+    (run_dir / POLICY_FILE).unlink(missing_ok=True)
+    write_json(run_dir / CONFIG_FILE, config)
+    write_json(run_dir / PROVENANCE_FILE, provenance)
+    atomic_write_text(run_dir / CURVE_FILE, rows_csv(rows))
+    if run_info:
+        write_json(run_dir / RUN_INFO_FILE, run_info)
+    atomic_write_text(run_dir / LOG_FILE, log)
+    if policy is not None and policy.is_file():
+        partial = run_dir / f".{POLICY_FILE}.partial"
+        shutil.copyfile(policy, partial)
+        partial.replace(run_dir / POLICY_FILE)
+    atomic_write_text(run_dir / DONE_FILE, "done\n")
+
+
+def write_failed_run(run_dir: Path, config: dict[str, Any], error: str, log: str = "") -> bool:
+    """Record a failed run (config, log, ``error.txt``; no DONE) and return True, unless the run
+    is finished (DONE there and its files sound): a finished run is never turned into a failed
+    one, it is left untouched and False is returned. A corrupted finished run is recorded failed."""
+    if is_finished(run_dir):
+        try:
+            finished_curve(run_dir)
+        except CorruptRunError:
+            pass
+        else:
+            logging.getLogger(__name__).warning(  # "log" is the run's log here
+                "%s: finished already; not recording the failure of another attempt (%s)",
+                run_dir,
+                error.splitlines()[0] if error else "no message",
+            )
+            return False
+    (run_dir / DONE_FILE).unlink(missing_ok=True)
+    write_json(run_dir / CONFIG_FILE, config)
+    atomic_write_text(run_dir / LOG_FILE, log)
+    atomic_write_text(run_dir / ERROR_FILE, error)
+    return True
+
+
+#: Columns every curve has (``EvalPoint.row``); rates are ``success_rate`` and ``success/`` / ``behind/``.
+CURVE_COLUMNS = ("epoch", "env_steps", "updates", "wall_s", "success_rate", "mean_return")
+
+
+def check_curve(rows: list[dict[str, Any]]) -> str | None:
+    """What is wrong with a curve read from ``curve.csv`` (None: sound): a short or long row, a
+    missing column, a value that is not a finite number, a rate outside [0, 1], epochs that do not
+    count 0, 1, 2, ... or env steps that go down."""
+    if not rows:
+        return "curve.csv has no rows"
+    missing = [c for c in CURVE_COLUMNS if c not in rows[0]]
+    if missing:
+        return f"curve.csv lacks the column(s) {missing}"
+    for i, row in enumerate(rows):
+        if None in row or any(v is None for v in row.values()):
+            return f"curve.csv row {i + 1} has a different number of fields than its header"
+        for column, value in row.items():
+            if not isinstance(value, float) or not math.isfinite(value):
+                return f"curve.csv row {i + 1}: {column} = {value!r} is not a finite number"
+            rate = column == "success_rate" or column.startswith(("success/", "behind/"))
+            if rate and not 0.0 <= value <= 1.0:
+                return f"curve.csv row {i + 1}: {column} = {value} is not a rate in [0, 1]"
+        if row["epoch"] != i:
+            return f"curve.csv row {i + 1}: epoch {row['epoch']:g}, expected {i}"
+        if i and row["env_steps"] < rows[i - 1]["env_steps"]:
+            return f"curve.csv row {i + 1}: env_steps go down"
+    return None
+
+
+def _parse_curve(run_dir: Path) -> list[dict[str, Any]]:
+    with open(run_dir / CURVE_FILE, encoding="utf-8", newline="") as handle:
+        rows = list(csv.DictReader(handle))
+    parsed: list[dict[str, Any]] = []
+    for row in rows:
+        out: dict[str, Any] = {}
+        for key, value in row.items():
+            try:
+                out[key] = float(value) if isinstance(value, str) else value
+            except ValueError:
+                out[key] = value
+        parsed.append(out)
+    return parsed
+
+
+def finished_curve(run_dir: Path) -> list[dict[str, float]]:
+    """The curve of a finished run; ``CorruptRunError`` if DONE is there but the files are not
+    sound: an unreadable or malformed curve (``check_curve``), or a config, run info or provenance
+    that is not a JSON object."""
+    try:
+        rows = _parse_curve(run_dir)
+        config = json.loads((run_dir / CONFIG_FILE).read_text(encoding="utf-8"))
+        others = [json.loads(p.read_text(encoding="utf-8")) for p in (run_dir / RUN_INFO_FILE,
+                  run_dir / PROVENANCE_FILE) if p.exists()]  # fmt: skip
+    except (OSError, ValueError, csv.Error) as error:
+        raise CorruptRunError(f"{run_dir}: unreadable run files ({error})") from None
+    problem = check_curve(rows)
+    if problem is None and not all(isinstance(d, dict) for d in (config, *others)):
+        problem = "config.json, run_info.json or provenance.json is not a JSON object"
+    if problem is None and not isinstance(config.get("budget"), dict):
+        problem = "config.json has no budget table"
+    if problem is not None:
+        raise CorruptRunError(f"{run_dir}: {problem}")
+    return rows
+
+
+def move_aside(path: Path, results: Path) -> Path:
+    """Move a corrupted run folder or checkpoint out of the way, into ``results/.corrupt/``, never
+    deleting it (someone may want to look at it); returns where it went."""
+    aside = results / CORRUPT_DIR
+    aside.mkdir(parents=True, exist_ok=True)
+    n = 1
+    while (target := aside / f"{path.name}.{n}").exists():
+        n += 1
+    path.rename(target)
+    return target
+
+
+def is_finished(run_dir: Path) -> bool:
+    return (run_dir / DONE_FILE).exists()
+
+
+def load_results(root: Path) -> Any:
+    """Every finished run under ``root`` as one long pandas DataFrame (one row per run and epoch)."""
+    import pandas as pd
+
+    frames = []
+    for done in sorted(root.glob(f"*/{DONE_FILE}")):
+        run_dir = done.parent
+        config = json.loads((run_dir / CONFIG_FILE).read_text(encoding="utf-8"))
+        frame = pd.DataFrame(finished_curve(run_dir))
+        for key in ("scenario", "arm", "agent", "task", "seed"):
+            frame.insert(0, key, config.get(key))
+        frame.insert(0, "run", run_dir.name)
+        frames.append(frame)
+    return pd.concat(frames, ignore_index=True) if frames else pd.DataFrame()
+
+
+# --- one writer per results folder ----------------------------------------------------------------
+
+LOCK_FILE = ".lock"  # at the root of a results folder, while a process writes it
+_UNSUPPORTED = {errno.ENOLCK, errno.EOPNOTSUPP, errno.ENOSYS, errno.EINVAL}
+
+
+def _command_name() -> str:
+    """What this process is, for a lock's message: ``modbench run``, ``modbench regress``, ..."""
+    script = Path(sys.argv[0]) if sys.argv and sys.argv[0] else Path("python")
+    program = script.parent.name if script.name == "__main__.py" else script.name  # python -m NAME
+    if program == "modbench":
+        words = [a for a in sys.argv[1:] if not a.startswith("-")]
+        return f"modbench {words[0]}" if words else "modbench"
+    return "python" if program in ("-c", "-m", "-", "") else program
+
+
+def _holder(record: dict[str, Any] | None) -> str:
+    if not record:
+        return "another process (it is writing its name into the lock file)"
+    return (
+        f"{record.get('command', 'a modbench process')} (pid {record.get('pid', '?')} on host "
+        f"{record.get('host', '?')}, since {record.get('since', '?')})"
+    )
+
+
+def _read_record(fd: int) -> dict[str, Any] | None:
+    try:
+        text = os.pread(fd, 65536, 0).decode("utf-8")
+        record = json.loads(text) if text.strip() else None
+    except (OSError, ValueError):
+        return None
+    return record if isinstance(record, dict) else None
+
+
+def _alive_here(record: dict[str, Any] | None) -> bool:
+    """Whether the holder a lock file names is a process alive on this host (a lock from another
+    host counts as alive: its PID cannot be checked from here)."""
+    if not record:
+        return False
+    if record.get("host") != socket.gethostname():
+        return True
+    try:
+        pid = int(record["pid"])
+    except (KeyError, TypeError, ValueError):
+        return False
+    return process_running(pid)
+
+
+def process_running(pid: int) -> bool:
+    """Whether a process with this PID runs on this machine (one of another user's counts)."""
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+def _same_file(fd: int, path: Path) -> bool:
+    try:
+        opened, named = os.fstat(fd), os.stat(path)
+    except FileNotFoundError:
+        return False
+    return (opened.st_dev, opened.st_ino) == (named.st_dev, named.st_ino)
+
+
+def _acquire(folder: Path, path: Path) -> int:
+    """Open and lock ``path``, write this process's record into it and return the descriptor."""
+    for _ in range(10):  # a holder that releases unlinks the file: lock the one the name points to
+        fd = os.open(path, os.O_RDWR | os.O_CREAT | os.O_CLOEXEC, 0o644)
+        try:
+            try:
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+                supported = True
+            except BlockingIOError:
+                record = _read_record(fd)
+                for _ in range(20):  # the holder may not have written its record yet
+                    if record:
+                        break
+                    time.sleep(0.05)
+                    record = _read_record(fd)
+                raise ModbenchError(
+                    f"{folder} is in use by {_holder(record)}; wait for it or stop it"
+                ) from None
+            except OSError as error:
+                if error.errno not in _UNSUPPORTED:
+                    raise
+                supported = False  # no flock on this file system: the record is all there is
+            if supported and not _same_file(fd, path):
+                os.close(fd)
+                continue
+            previous = _read_record(fd)
+            if not supported and _alive_here(previous):
+                raise ModbenchError(f"{folder} is in use by {_holder(previous)}; wait for it or stop it")
+            if previous:
+                log.warning(
+                    "%s: taking over the stale lock of %s: that process is gone", folder, _holder(previous)
+                )
+            record = {
+                "command": _command_name(),
+                "pid": os.getpid(),
+                "host": socket.gethostname(),
+                "since": datetime.datetime.now().astimezone().isoformat(timespec="seconds"),
+            }
+            os.ftruncate(fd, 0)
+            os.pwrite(fd, (json.dumps(record) + "\n").encode("utf-8"), 0)
+            os.fsync(fd)
+            return fd
+        except BaseException:
+            with contextlib.suppress(OSError):
+                os.close(fd)
+            raise
+    raise ModbenchError(f"{folder}: could not take the lock {path}: it keeps being replaced")
+
+
+@contextlib.contextmanager
+def locked_results(folder: Path) -> Iterator[Path]:
+    """Hold the exclusive lock of the results folder ``folder`` (created if missing) for the
+    block; yields the lock file's path.
+
+    Refused with ``ModbenchError`` (``FOLDER is in use by modbench run (pid P on host H, since
+    T); wait for it or stop it``) while another holder, in this process or another, has it. The
+    lock is released (the file removed) when the block ends, however it ends, and by the system
+    when the process dies; a lock file whose holder is gone is taken over with a warning. On a
+    file system without ``flock`` the recorded PID decides: alive on this host, refused."""
+    folder.mkdir(parents=True, exist_ok=True)
+    path = folder / LOCK_FILE
+    fd = _acquire(folder, path)
+    try:
+        yield path
+    finally:
+        try:
+            if _same_file(fd, path):  # still ours: remove it while the lock is held
+                path.unlink(missing_ok=True)
+        finally:
+            os.close(fd)

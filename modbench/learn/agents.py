@@ -1,0 +1,145 @@
+"""Agents: what the runner trains. A small protocol, a training budget, and the curve records.
+
+Agents register themselves here by name (``register_agent``); the bundled baselines do so when
+``modbench.baselines`` is imported (``modbench.experiments.builtins.load_builtin_agents``).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any, Protocol
+
+from modbench.core.errors import ModbenchError, UnknownNameError
+from modbench.core.validate import check_dataclass, check_device
+
+
+@dataclass(frozen=True)
+class Budget:
+    """The epoch structure of the thesis protocol (section 5.1) and of baselines HER.
+
+    An epoch is ``cycles`` cycles; a cycle collects ``rollouts_per_cycle * workers_equivalent``
+    episodes, then makes ``updates_per_cycle`` updates on batches of
+    ``batch_size * workers_equivalent`` samples (the gradient N MPI workers would average), then
+    moves the target networks. After every epoch, ``test_episodes`` deterministic episodes are
+    evaluated; epoch 0 is an evaluation before any training.
+    """
+
+    epochs: int = 50
+    cycles: int = 50
+    rollouts_per_cycle: int = 2
+    updates_per_cycle: int = 40
+    test_episodes: int = 10
+    workers_equivalent: int = 1
+    stop_at_success: float | None = None  # stop once the test success reaches it ...
+    stop_window: int = 1  # ... as the mean of this many consecutive evaluations after epoch 0
+
+    def __post_init__(self) -> None:
+        check_dataclass(self, "budget")
+        if self.stop_at_success is not None and not 0.0 <= self.stop_at_success <= 1.0:
+            raise ModbenchError(f"budget: stop_at_success must lie in [0, 1], got {self.stop_at_success}")
+        for name, value in asdict(self).items():
+            if name == "stop_at_success":
+                continue
+            minimum = 0 if name == "epochs" else 1
+            if value < minimum:
+                raise ModbenchError(f"budget: {name} must be an integer >= {minimum}, got {value!r}")
+
+    def stops_after(self, curve: list[EvalPoint]) -> bool:
+        """Whether training ends after the last epoch of ``curve``: the mean test success of its last
+        ``stop_window`` evaluations after epoch 0 reached ``stop_at_success`` (the time-to-threshold
+        rule of the report, so a stopped run has reached the threshold by the report's reading)."""
+        trained = [p.success_rate for p in curve if p.epoch > 0][-self.stop_window :]
+        return (
+            self.stop_at_success is not None
+            and len(trained) == self.stop_window
+            and sum(trained) / self.stop_window >= self.stop_at_success
+        )
+
+    def record(self) -> dict[str, Any]:
+        """The budget as a run records it (and its key hashes). ``stop_window`` came after runs had
+        been recorded: it appears only when set, so that those runs keep their keys."""
+        out = asdict(self)
+        if self.stop_window == 1:
+            del out["stop_window"]
+        return out
+
+    @property
+    def episodes_per_cycle(self) -> int:
+        return self.rollouts_per_cycle * self.workers_equivalent
+
+
+@dataclass(frozen=True)
+class EvalPoint:
+    """One evaluation of the curve. ``epoch`` 0 is before training; steps and seconds are cumulative."""
+
+    epoch: int
+    env_steps: int
+    updates: int
+    wall_s: float
+    success_rate: float
+    mean_return: float
+    module_success: dict[str, float] = field(default_factory=dict)
+    handover_behind: dict[str, float] = field(default_factory=dict)  # see modbench.learn.training.evaluate
+
+    def row(self) -> dict[str, Any]:
+        """A flat table row: module success rates as ``success/<module>`` columns, the fraction of
+        episodes in which a module handed over from behind the object as ``behind/<module>``."""
+        out = {k: v for k, v in asdict(self).items() if k not in ("module_success", "handover_behind")}
+        out.update({f"success/{m}": v for m, v in self.module_success.items()})
+        out.update({f"behind/{m}": v for m, v in self.handover_behind.items()})
+        return out
+
+
+OnEpoch = Callable[[EvalPoint], None]
+
+
+class Agent(Protocol):
+    """Trains on one task from its own initialization and reports an ``EvalPoint`` per epoch.
+
+    With ``checkpoint`` (a folder), an agent that supports it saves its state there after every
+    epoch and resumes from a checkpoint it finds there.
+    """
+
+    def train(
+        self,
+        task_id: str,
+        budget: Budget,
+        seed: int,
+        on_epoch: OnEpoch | None = None,
+        checkpoint: Path | None = None,
+    ) -> list[EvalPoint]: ...
+
+    def settings(self) -> dict[str, Any]:
+        """The agent's resolved settings, recorded with every run."""
+        ...
+
+    def run_info(self) -> dict[str, Any]:
+        """What the last ``train`` decided on its own (e.g. transfer sources), recorded with the run."""
+        ...
+
+
+AgentFactory = Callable[..., Agent]
+_AGENTS: dict[str, AgentFactory] = {}
+
+
+def register_agent(name: str, factory: AgentFactory) -> None:
+    _AGENTS[name] = factory
+
+
+def agent_names() -> list[str]:
+    return sorted(_AGENTS)
+
+
+def make_agent(name: str, **settings: Any) -> Agent:
+    try:
+        factory = _AGENTS[name]
+    except KeyError:
+        raise UnknownNameError("agent", name, agent_names()) from None
+    if "device" in settings:
+        settings["device"] = check_device(settings["device"], f"agent {name!r}: device")
+    try:
+        return factory(**settings)
+    except TypeError as error:  # an unknown or misspelt setting
+        raise ModbenchError(f"agent {name!r}: bad setting ({error})") from None

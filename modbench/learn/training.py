@@ -1,0 +1,246 @@
+"""The training loop shared by every agent built on the DDPG+HER learner.
+
+A ``Controller`` decides the action at each step and turns each finished episode into segments
+for its learners: the monolithic DDPG+HER agent has one learner fed whole episodes; M-DDPG one
+learner per module, each fed the segments in which its module acted. The loop itself — collect,
+store, update, move targets, evaluate — is written once, here.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Protocol
+
+import gymnasium
+import numpy as np
+
+from modbench.core.errors import ModbenchError
+from modbench.core.modules import Composer
+from modbench.learn.agents import Budget, EvalPoint, OnEpoch
+from modbench.learn.ddpg import DDPGLearner
+from modbench.learn.replay import Segment
+
+
+@dataclass(frozen=True)
+class Episode:
+    """One rollout of T steps: observations[t] precede actions[t]; active[t] is the module acting on it."""
+
+    observations: np.ndarray  # (T+1, obs_dim), the task's canonical observation
+    achieved_goals: np.ndarray  # (T+1, 3)
+    desired_goals: np.ndarray  # (T+1, 3)
+    actions: np.ndarray  # (T, 4)
+    active: np.ndarray  # (T+1,) int, composer's active module after each observation
+    rewards: np.ndarray  # (T,)
+    success: bool  # info["is_success"] at the last step
+
+    def __len__(self) -> int:
+        return int(self.actions.shape[0])
+
+
+class Actor(Protocol):
+    """What acts in an episode: all that evaluation, probes and replays need."""
+
+    def act(self, obs: dict[str, np.ndarray], active: int, rng: np.random.Generator | None) -> np.ndarray:
+        """The action for ``obs`` while module ``active`` is in control; explore when ``rng`` is given."""
+        ...
+
+
+class Controller(Actor, Protocol):
+    """What trains: an ``Actor`` whose acting parts are the ``learners``' policies, seen the way
+    ``observe`` names (a key of ``modbench.learn.policies.OBSERVERS``, so that the run's final policy can
+    be kept), and that turns each finished episode into segments for its learners."""
+
+    learners: list[DDPGLearner]
+    observe: str
+
+    def segments(self, episode: Episode) -> list[tuple[int, Segment]]:
+        """(learner index, segment) pairs to store from a finished episode."""
+        ...
+
+
+def eval_seed(seed: int) -> int:
+    """The seed of a run's evaluation environment (kept apart from its training environment's)."""
+    return seed + 1_000_003
+
+
+def run_episode(
+    env: gymnasium.Env,
+    composer: Composer,
+    controller: Actor,
+    rng: np.random.Generator | None,
+    seed: int | None = None,
+) -> Episode:
+    obs, _ = env.reset(seed=seed)
+    observations, achieved, desired = [obs["observation"]], [obs["achieved_goal"]], [obs["desired_goal"]]
+    active = [composer.reset(obs["observation"], obs["desired_goal"])]
+    actions, rewards = [], []
+    info: dict[str, Any] = {}
+    while True:
+        action = controller.act(obs, active[-1], rng)
+        obs, reward, terminated, truncated, info = env.step(action)
+        actions.append(action)
+        rewards.append(reward)
+        observations.append(obs["observation"])
+        achieved.append(obs["achieved_goal"])
+        desired.append(obs["desired_goal"])
+        active.append(composer.step(obs["observation"], obs["desired_goal"]))
+        if terminated or truncated:
+            break
+    return Episode(
+        np.asarray(observations), np.asarray(achieved), np.asarray(desired), np.asarray(actions),
+        np.asarray(active), np.asarray(rewards, dtype=np.float64), bool(info.get("is_success", False)),
+    )  # fmt: skip
+
+
+def module_successes(episode: Episode, module_names: tuple[str, ...]) -> dict[str, bool]:
+    """A module succeeded if it handed control on; the last module if the task succeeded."""
+    reached = int(episode.active.max())
+    out = {name: reached > i for i, name in enumerate(module_names[:-1])}
+    out[module_names[-1]] = episode.success
+    return out
+
+
+@dataclass(frozen=True)
+class Evaluation:
+    """What deterministic test episodes measured."""
+
+    success_rate: float
+    mean_return: float
+    module_success: dict[str, float]  # module name -> fraction of episodes it succeeded in
+    handover_behind: dict[
+        str, float
+    ]  # module name -> fraction of episodes it handed over from behind the object
+
+
+def handover_behind(episode: Episode, composer: Composer) -> dict[str, bool]:
+    """For each module that handed control on in ``episode``, whether the gripper was then behind the
+    object (on the side away from the goal, in the horizontal plane: the side a push must come from).
+    Empty for tasks without an object."""
+    layout = composer.layout
+    if "object_pos" not in layout.features:
+        return {}
+    out = {}
+    for i, name in enumerate(composer.task.module_names[:-1]):
+        after = np.flatnonzero(episode.active > i)
+        if after.size == 0:
+            continue
+        obs, goal = episode.observations[after[0]], episode.desired_goals[after[0]]
+        obj = layout.get(obs, "object_pos")
+        side = np.dot((layout.get(obs, "ee_pos") - obj)[:2], (obj - goal)[:2])
+        out[name] = bool(side > 0)
+    return out
+
+
+def evaluate(env: gymnasium.Env, composer: Composer, controller: Actor, episodes: int) -> Evaluation:
+    """Deterministic test episodes: success rate, mean return, per-module success and hand-over side
+    (of the episodes, the fraction in which the module handed over from behind the object: at most
+    its success rate, the fraction in which it handed over at all)."""
+    names = composer.task.module_names
+    results = [run_episode(env, composer, controller, rng=None) for _ in range(episodes)]
+    successes = [module_successes(e, names) for e in results]
+    sides = [handover_behind(e, composer) for e in results]
+    with_object = "object_pos" in composer.layout.features
+    behind = {n: float(np.mean([s.get(n, False) for s in sides])) for n in names[:-1]} if with_object else {}
+    return Evaluation(
+        float(np.mean([e.success for e in results])),
+        float(np.mean([e.rewards.sum() for e in results])),
+        {n: float(np.mean([s[n] for s in successes])) for n in names},
+        behind,
+    )
+
+
+def check_finite(learner_losses: list[tuple[float, float]], epoch: int) -> None:
+    for critic, actor in learner_losses:
+        if not (np.isfinite(critic) and np.isfinite(actor)):
+            raise ModbenchError(
+                f"training diverged in epoch {epoch}: critic loss {critic}, actor loss {actor} "
+                "(lower the learning rates or check the task's rewards)"
+            )
+
+
+def train_loop(
+    env: gymnasium.Env,
+    eval_env: gymnasium.Env,
+    composer: Composer,
+    controller: Controller,
+    budget: Budget,
+    seed: int,
+    batch_size: int,
+    on_epoch: OnEpoch | None = None,
+    checkpoint: Path | None = None,
+) -> list[EvalPoint]:
+    """Epochs of (collect, store, update, move targets) cycles, each followed by an evaluation.
+
+    With ``checkpoint`` (a folder), the run's whole state is saved there after every epoch and,
+    if a checkpoint is already there, the run resumes from it and gives the same curve as an
+    uninterrupted run (wall seconds aside); the policy of the last epoch is saved there too
+    (``modbench.learn.checkpoint.POLICY``), unless an actor is not the plain network a policy file holds.
+    """
+    from modbench.learn.checkpoint import POLICY, load_checkpoint, save_checkpoint
+    from modbench.learn.policies import savable, save_policy
+
+    policies = [learner.policy for learner in controller.learners]
+    policies_savable = savable(policies)
+    explore_rng = np.random.default_rng(np.random.SeedSequence([seed, 1]))
+    env.reset(seed=seed)
+    env.action_space.seed(seed)
+    eval_env.reset(seed=eval_seed(seed))
+    envs = {"train": env, "eval": eval_env}
+    counters = {"epoch": 0, "env_steps": 0, "updates": 0, "wall_s": 0.0}
+    curve: list[EvalPoint] = []
+    restored = load_checkpoint(checkpoint, controller.learners, explore_rng, envs) if checkpoint else None
+    if restored is not None:
+        counters, curve = restored
+        if on_epoch is not None:
+            for point in curve:
+                on_epoch(point)
+    start = time.perf_counter() - float(counters["wall_s"])
+    env_steps, updates = int(counters["env_steps"]), int(counters["updates"])
+
+    def record(epoch: int) -> EvalPoint:
+        result = evaluate(eval_env, composer, controller, budget.test_episodes)
+        point = EvalPoint(
+            epoch, env_steps, updates, time.perf_counter() - start, result.success_rate, result.mean_return,
+            result.module_success, result.handover_behind,
+        )  # fmt: skip
+        if on_epoch is not None:
+            on_epoch(point)
+        curve.append(point)
+        if checkpoint is not None:
+            state = {"epoch": epoch, "env_steps": env_steps, "updates": updates, "wall_s": point.wall_s}
+            save_checkpoint(checkpoint, controller.learners, explore_rng, envs, state, curve)
+            if policies_savable:  # the policy of the last epoch: the run's final policy, kept by the runner
+                save_policy(checkpoint / POLICY, composer.task, controller.observe, policies)
+        return point
+
+    if not curve:
+        record(0)
+    if budget.stops_after(curve):  # resumed after the stopping epoch
+        return curve
+    for epoch in range(int(counters["epoch"]) + 1, budget.epochs + 1):
+        for _ in range(budget.cycles):
+            episodes = [
+                run_episode(env, composer, controller, explore_rng) for _ in range(budget.episodes_per_cycle)
+            ]
+            env_steps += sum(len(e) for e in episodes)
+            stored: list[list[Segment]] = [[] for _ in controller.learners]
+            for episode in episodes:
+                for index, segment in controller.segments(episode):
+                    stored[index].append(segment)
+            for learner, segments in zip(controller.learners, stored, strict=True):
+                learner.store(segments)
+            losses = []
+            for _ in range(budget.updates_per_cycle):
+                for learner in controller.learners:
+                    if learner.buffer.stored:
+                        losses.append(learner.update(batch_size))
+                updates += 1
+            check_finite(losses[-len(controller.learners) :], epoch)
+            for learner in controller.learners:
+                learner.update_targets()
+        record(epoch)
+        if budget.stops_after(curve):
+            break
+    return curve

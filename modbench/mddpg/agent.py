@@ -1,0 +1,341 @@
+"""M-DDPG (thesis section 4.2): one DDPG+HER learner per module, initialized from the repository.
+
+Each module of the task gets its own learner (actor, critic, targets, optimizers, HER buffer) on
+its own view: its observed features, its achieved goal and its sub-goal. The module graph
+decides which module acts at each step; each learner learns from the segments in which its
+module acted, relabelling goals within those segments. Before training, every module may start
+from stored modules (``transfer``):
+
+- ``none``: random initialization (M-DDPG from scratch);
+- ``hard``: copy the most similar compatible module of another task (the thesis' hard copy);
+- ``soft``: combine the ``soft_k`` most similar compatible ones, weighted by similarity, either by
+  distillation (``soft_method="distill"``: a fresh actor and critic regress their weighted outputs)
+  or by parameter averaging (``soft_method="average"``);
+- ``sources={"module": "task:module"}``: use that stored module for that module, whatever the mode
+  (the thesis' scenarios name their sources).
+
+``decomposition`` picks the task's modules (``modbench.core.decompose``: a shipped name such as
+``centre`` or ``behind``, or a file); ``frozen`` names modules that act but never learn (a
+transferred reach module kept as it was stored), which separates what transfer gives from what
+fine-tuning the transferred module adds.
+
+Incompatible sources (another skill, other features or shapes) are refused unless ``force``, which
+copies the parameters whose shapes fit and leaves the rest random. After training, the modules
+can be written back to a repository (``save_to``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from modbench import __version__
+from modbench.core.decompose import DEFAULT as DEFAULT_DECOMPOSITION
+from modbench.core.decompose import decomposed
+from modbench.core.errors import ModbenchError
+from modbench.core.features import ACTION_DIM
+from modbench.core.modules import Composer, ModuleView
+from modbench.core.provenance import git_commit
+from modbench.core.registry import make_task, task_spec
+from modbench.core.spec import TaskSpec
+from modbench.core.validate import checked
+from modbench.learn.agents import Budget, EvalPoint, OnEpoch, register_agent
+from modbench.learn.ddpg import (
+    DDPGConfig,
+    DDPGLearner,
+    average_tensors,
+    distill_tensors,
+    learner_tensors,
+    load_learner_tensors,
+)
+from modbench.learn.replay import Segment
+from modbench.learn.training import Episode, train_loop
+from modbench.mddpg.repository import SHIPPED, ModuleDescriptor, ModuleRepository, RepositoryError
+from modbench.mddpg.similarity import Match, rank
+
+TRANSFER_MODES = ("none", "hard", "soft")
+SOFT_METHODS = ("distill", "average")
+
+
+class ModularController:
+    """Acts with the active module's learner; feeds each learner the segments its module acted in
+    (none to a ``frozen`` module)."""
+
+    observe = "modules"  # how its policies see the task (modbench.learn.policies)
+
+    def __init__(
+        self, views: list[ModuleView], learners: list[DDPGLearner], frozen: frozenset[int] = frozenset()
+    ) -> None:
+        self.views = views
+        self.learners = learners
+        self.frozen = frozen
+
+    def act(self, obs: dict[str, np.ndarray], active: int, rng: np.random.Generator | None) -> np.ndarray:
+        step = self.views[active].observe(obs["observation"], obs["desired_goal"])
+        return self.learners[active].policy.act(step.observation, step.desired_goal, rng)
+
+    def segments(self, episode: Episode) -> list[tuple[int, Segment]]:
+        """One segment per maximal run of steps in which one module acted (a hand-back makes a
+        module act in several runs); goals are relabelled within a segment only."""
+        acting = episode.active[:-1]  # the module that chose the action at each step
+        changes = np.flatnonzero(np.diff(acting)) + 1
+        out = []
+        for start, stop in zip([0, *changes], [*changes, acting.size], strict=True):
+            module = int(acting[start])
+            if module in self.frozen:
+                continue
+            view = self.views[module]
+            seen = view.observe(
+                episode.observations[start : stop + 1], episode.desired_goals[start : stop + 1]
+            )
+            segment = Segment(
+                seen.observation, seen.achieved_goal, seen.desired_goal[:-1], episode.actions[start:stop]
+            )
+            out.append((module, segment))
+        return out
+
+
+@dataclass(frozen=True)
+class TransferChoice:
+    """How one module was initialized."""
+
+    module: str
+    mode: str  # none | hard | soft | source
+    sources: tuple[tuple[str, float], ...] = ()  # (repository id, weight)
+    similarity: float | None = None
+    skipped: tuple[str, ...] = ()  # parameters left random by a forced partial copy
+
+
+class MDDPGAgent:
+    def __init__(
+        self,
+        device: str = "cpu",
+        transfer: str = "hard",
+        sources: dict[str, str] | None = None,
+        repo: str | None = None,
+        force: bool | list[str] = False,
+        soft_k: int = 2,
+        soft_method: str = "distill",
+        save_to: str | None = None,
+        decomposition: str = DEFAULT_DECOMPOSITION,
+        frozen: list[str] | None = None,
+        **config: Any,
+    ) -> None:
+        transfer = checked(transfer, str, "mddpg: transfer")
+        soft_method = checked(soft_method, str, "mddpg: soft_method")
+        sources = checked(sources, dict[str, str] | None, "mddpg: sources")
+        repo, save_to = (
+            checked(repo, str | None, "mddpg: repo"),
+            checked(save_to, str | None, "mddpg: save_to"),
+        )
+        force = checked(force, bool | list[str], "mddpg: force")
+        soft_k = checked(soft_k, int, "mddpg: soft_k")
+        decomposition = checked(decomposition, str, "mddpg: decomposition")
+        frozen = checked(frozen, list[str] | None, "mddpg: frozen")
+        if transfer not in TRANSFER_MODES:
+            raise ModbenchError(
+                f"mddpg: unknown transfer {transfer!r}; choose one of {', '.join(TRANSFER_MODES)}"
+            )
+        if soft_method not in SOFT_METHODS:
+            raise ModbenchError(
+                f"mddpg: unknown soft_method {soft_method!r}; choose one of {', '.join(SOFT_METHODS)}"
+            )
+        if soft_k < 1:
+            raise ModbenchError("mddpg: soft_k must be >= 1")
+        self.device = device
+        self.transfer = transfer
+        self.sources = dict(sources or {})
+        self.repo = repo
+        self.force = force
+        self.soft_k = soft_k
+        self.soft_method = soft_method
+        self.save_to = save_to
+        self.decomposition = decomposition
+        self.frozen = list(frozen or [])
+        self.config = DDPGConfig(**config)
+        self.choices: list[TransferChoice] = []
+        self.source_steps: dict[str, int] = {}  # repository id -> env steps it was trained with
+
+    def settings(self) -> dict[str, Any]:
+        return {
+            "device": self.device, "transfer": self.transfer, "sources": self.sources,
+            "repo": self.repo, "force": self.force, "soft_k": self.soft_k,
+            "soft_method": self.soft_method, "save_to": self.save_to,
+            "decomposition": self.decomposition, "frozen": self.frozen, **asdict(self.config),
+        }  # fmt: skip
+
+    def run_info(self) -> dict[str, Any]:
+        """How each module was initialized, the decomposition, and the env steps the transferred
+        modules were trained with (their descriptors' ``env_steps``: what the baselines' source
+        pre-training is compared with in the report's budgets table)."""
+        info: dict[str, Any] = {
+            "transfer": [asdict(c) for c in self.choices],
+            "decomposition": self.decomposition,
+        }
+        if self.source_steps:
+            info["pretraining"] = {
+                "env_steps_total": sum(self.source_steps.values()),
+                "source_modules": self.source_steps,
+                "how": "the transferred modules' own training runs (descriptor env_steps)",
+            }
+        return info
+
+    def repository(self) -> ModuleRepository:
+        if self.repo is not None and not Path(self.repo).is_dir():
+            raise RepositoryError(
+                f"mddpg: repo {self.repo!r} is not a folder (a module repository); check the path"
+            )
+        return ModuleRepository(self.repo or SHIPPED)
+
+    def _initialize(self, spec: TaskSpec, views: list[ModuleView], learners: list[DDPGLearner]) -> None:
+        unknown = sorted(set(self.sources) - set(spec.module_names))
+        if unknown:
+            raise ModbenchError(
+                f"mddpg: sources name unknown module(s) {unknown} of {spec.id}: {list(spec.module_names)}"
+            )
+        self.choices = []
+        needs_repo = self.transfer != "none" or self.sources
+        repository = self.repository() if needs_repo else None
+        stored = repository.descriptors() if repository is not None else []
+        for view, learner in zip(views, learners, strict=True):
+            self.choices.append(self._initialize_module(spec, view, learner, repository, stored))
+        steps = {d.id: d.env_steps for d in stored}
+        used = {i for c in self.choices for i, _ in c.sources}
+        self.source_steps = {i: steps[i] for i in sorted(used)}
+
+    def _initialize_module(
+        self,
+        spec: TaskSpec,
+        view: ModuleView,
+        learner: DDPGLearner,
+        repository: ModuleRepository | None,
+        stored: list[ModuleDescriptor],
+    ) -> TransferChoice:
+        name = view.spec.name
+        if repository is None or (self.transfer == "none" and name not in self.sources):
+            return TransferChoice(name, "none")
+        matches = rank(spec, view.spec, view.obs_dim, self.config.hidden, stored)
+        if name in self.sources:
+            ref = self.sources[name]
+            named = [m for m in matches if m.descriptor.ref == ref]
+            if not named:
+                known = sorted({d.ref for d in stored})
+                raise RepositoryError(
+                    f"mddpg: no stored module {ref!r} for {name!r} in {repository.root}; stored: {known}"
+                )
+            best = max(named, key=lambda m: (m.descriptor.final_success, -m.descriptor.seed))
+            self._refuse_unless_forced(name, best)
+            skipped = self._copy(learner, repository, [(best, 1.0)], self.forced(name))
+            return TransferChoice(name, "source", ((best.descriptor.id, 1.0),), best.score, skipped)
+        usable = [m for m in matches if m.compatible or self.forced(name)]
+        if not usable:
+            return TransferChoice(name, "none")
+        chosen = usable[:1] if self.transfer == "hard" else usable[: self.soft_k]
+        weighted = [(m, m.score) for m in chosen]
+        skipped = self._copy(learner, repository, weighted, self.forced(name))
+        ids = tuple((m.descriptor.id, round(w / sum(x for _, x in weighted), 6)) for m, w in weighted)
+        mode = self.transfer if self.transfer == "hard" or len(chosen) == 1 else f"soft-{self.soft_method}"
+        return TransferChoice(name, mode, ids, chosen[0].score, skipped)
+
+    def forced(self, module: str) -> bool:
+        """Whether ``force`` applies to ``module``: ``force = true`` (every module) or a list naming it."""
+        return self.force is True or (isinstance(self.force, list) and module in self.force)
+
+    def _refuse_unless_forced(self, module: str, match: Match) -> None:
+        if match.problems and not self.forced(module):
+            raise RepositoryError(
+                f"mddpg: cannot initialize {module!r} from {match.descriptor.ref}: "
+                f"{'; '.join(match.problems)} "
+                f'(set force=true, or force=["{module}"], to copy the parameters whose shapes fit)'
+            )
+
+    def _copy(
+        self,
+        learner: DDPGLearner,
+        repository: ModuleRepository,
+        weighted: list[tuple[Match, float]],
+        partial: bool,
+    ) -> tuple[str, ...]:
+        loaded = [repository.load(m.descriptor.id).tensors for m, _ in weighted]
+        if len(loaded) == 1:
+            return tuple(load_learner_tensors(learner, loaded[0], partial=partial))
+        weights = [w for _, w in weighted]
+        if self.soft_method == "distill" and not any(m.problems for m, _ in weighted):
+            distill_tensors(learner, loaded, weights)
+            return ()
+        return tuple(load_learner_tensors(learner, average_tensors(loaded, weights), partial=partial))
+
+    def train(
+        self,
+        task_id: str,
+        budget: Budget,
+        seed: int,
+        on_epoch: OnEpoch | None = None,
+        checkpoint: Path | None = None,
+    ) -> list[EvalPoint]:
+        spec = decomposed(task_spec(task_id), self.decomposition)
+        for setting, names in (
+            ("frozen", self.frozen),
+            ("force", self.force if isinstance(self.force, list) else []),
+        ):
+            unknown = sorted(set(names) - set(spec.module_names))
+            if unknown:
+                raise ModbenchError(
+                    f"mddpg: {setting} names unknown module(s) {unknown} of {spec.id}: "
+                    f"{list(spec.module_names)}"
+                )
+        composer = Composer(spec)
+        views = composer.views
+        learners = [
+            DDPGLearner(
+                obs_dim=view.obs_dim,
+                goal_dim=view.goal_dim,
+                action_dim=ACTION_DIM,
+                max_length=spec.max_episode_steps,
+                reward_fn=view.compute_reward,
+                config=self.config,
+                seed=seed * 1000 + i,
+                device=self.device,
+            )  # fmt: skip
+            for i, view in enumerate(views)
+        ]
+        self._initialize(spec, views, learners)
+        frozen = frozenset(spec.module_names.index(name) for name in self.frozen)
+        env, eval_env = make_task(task_id), make_task(task_id)
+        batch = self.config.batch_size * budget.workers_equivalent
+        try:
+            curve = train_loop(
+                env, eval_env, composer, ModularController(views, learners, frozen), budget, seed, batch,
+                on_epoch, checkpoint,
+            )  # fmt: skip
+        finally:
+            env.close()
+            eval_env.close()
+        if self.save_to:
+            self._save(spec, views, learners, budget, seed, curve)
+        return curve
+
+    def _save(
+        self, spec: TaskSpec, views: list[ModuleView], learners: list[DDPGLearner], budget: Budget, seed: int,
+        curve: list[EvalPoint],
+    ) -> None:  # fmt: skip
+        repository = ModuleRepository(Path(str(self.save_to)))
+        for view, learner, choice in zip(views, learners, self.choices, strict=True):
+            descriptor = ModuleDescriptor(
+                task=spec.id, module=view.spec.name, skill=view.spec.skill, simulator=spec.simulator,
+                robot=spec.robot, features=view.spec.features, achieved=view.spec.achieved,
+                subgoal=view.spec.subgoal, decomposition=spec.decomposition, handover=view.spec.handover,
+                handover_threshold=view.spec.handover_threshold, obs_dim=view.obs_dim, goal_dim=view.goal_dim,
+                action_dim=ACTION_DIM,
+                hidden=self.config.hidden, seed=seed, budget=budget.record(), env_steps=curve[-1].env_steps,
+                final_success=curve[-1].module_success.get(view.spec.name, float("nan")),
+                code_version={"modbench": __version__, **git_commit()},
+                extra={"initialized_from": asdict(choice), "epochs_trained": curve[-1].epoch},
+            )  # fmt: skip
+            repository.save(descriptor, learner_tensors(learner))
+
+
+register_agent("mddpg", MDDPGAgent)

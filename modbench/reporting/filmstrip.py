@@ -1,0 +1,204 @@
+"""Filmstrips: a few frames of one deterministic test episode of a run's final policy, for the report.
+
+The runner keeps each run's final policy (``policy.safetensors``, ``modbench.learn.policies``). A
+filmstrip replays it on the first test episode of a fresh evaluation environment seeded as the
+run's (``training.eval_seed``), with the task's offscreen renderer, and keeps every
+``FRAME_EVERY``-th frame and the last. Nothing is trained again.
+
+Rendering runs in a child process (``python -m modbench.reporting.filmstrip``), so that a GL driver that
+fails or crashes costs the filmstrips and not the report: first with ``MUJOCO_GL=egl``, then
+``osmesa`` for what egl could not render. A run without a kept policy, or a task without an
+``rgb_array`` renderer, gets a note saying so instead of frames.
+"""
+
+from __future__ import annotations
+
+import base64
+import io
+import json
+import os
+import subprocess
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from modbench.core.files import read_json
+from modbench.experiments.store import CONFIG_FILE, POLICY_FILE
+
+FRAME_EVERY = 10  # at least; longer episodes keep every n-th step so that a strip has at most MAX_FRAMES
+MAX_FRAMES = 7
+FRAME_PIXELS = 150  # height (and width) of each frame in the strip
+GL_BACKENDS = ("egl", "osmesa")
+TIMEOUT_S = 120.0  # the child's budget: its start, plus this again per 10 runs
+
+
+@dataclass(frozen=True)
+class Filmstrip:
+    image: str | None  # the strip as a PNG data URI; None where it could not be made
+    note: str  # what it shows, or why there is none
+
+
+def filmstrips(run_dirs: list[Path]) -> dict[Path, Filmstrip]:
+    """A filmstrip (or the reason for none) for each run folder."""
+    out: dict[Path, Filmstrip] = {}
+    todo = []
+    for run_dir in run_dirs:
+        if (run_dir / POLICY_FILE).is_file():
+            todo.append(run_dir)
+        else:
+            agent = (read_json(run_dir / CONFIG_FILE) or {}).get("agent", "?")
+            out[run_dir] = Filmstrip(None, f"no kept policy in {run_dir.name}: agent {agent} keeps none if "
+                                           "its actor is not a plain policy network (the multi-task "
+                                           "baselines, sb3_ddpg_her), and runs made before runs kept their "
+                                           "policy have none")  # fmt: skip
+    errors: dict[Path, list[str]] = {d: [] for d in todo}
+    for backend in GL_BACKENDS:
+        if not todo:
+            break
+        results = _render_in_child(todo, backend)
+        for run_dir, result in zip(todo, results, strict=True):
+            if result.get("image"):
+                out[run_dir] = Filmstrip(result["image"], result["note"])
+            else:
+                errors[run_dir].append(f"{backend}: {result['error']}")
+                if result.get("final"):  # no renderer would help (no policy that fits, no rgb_array)
+                    out[run_dir] = Filmstrip(None, result["error"])
+        todo = [d for d in todo if d not in out]
+    for run_dir in todo:
+        out[run_dir] = Filmstrip(None, "could not render (" + "; ".join(errors[run_dir]) + ")")
+    return out
+
+
+def _render_in_child(run_dirs: list[Path], backend: str) -> list[dict[str, Any]]:
+    env = {**os.environ, "MUJOCO_GL": backend, "PYOPENGL_PLATFORM": backend}
+    try:
+        done = subprocess.run(
+            [sys.executable, "-m", "modbench.reporting.filmstrip"],
+            input=json.dumps([str(d) for d in run_dirs]),
+            capture_output=True,
+            text=True,
+            env=env,
+            timeout=TIMEOUT_S * (1 + len(run_dirs) / 10),
+        )
+    except subprocess.TimeoutExpired:
+        return [{"error": "the renderer did not finish in time"} for _ in run_dirs]
+    try:
+        results = json.loads(done.stdout.strip().splitlines()[-1])
+        assert isinstance(results, list) and len(results) == len(run_dirs)
+        return results
+    except (IndexError, ValueError, AssertionError):
+        last = (done.stderr.strip().splitlines() or [f"exit code {done.returncode}"])[-1]
+        return [{"error": f"the renderer failed ({last[:200]})"} for _ in run_dirs]
+
+
+# --- in the child process ------------------------------------------------------------------------
+
+
+def frame_stride(max_episode_steps: int) -> int:
+    """Every how many steps a strip keeps a frame: ``FRAME_EVERY``, or a multiple of it that keeps
+    at most ``MAX_FRAMES`` frames (the first included) of an episode of ``max_episode_steps``."""
+    stride = FRAME_EVERY
+    while max_episode_steps // stride + 1 > MAX_FRAMES:
+        stride += FRAME_EVERY
+    return stride
+
+
+class _FrameRecorder:
+    """Wraps an env: renders at reset, then every ``stride`` steps and at the last step."""
+
+    def __init__(self, env: Any, stride: int) -> None:
+        self.env = env
+        self.stride = stride
+        self.frames: list[tuple[int, np.ndarray]] = []
+        self.steps = 0
+
+    def reset(self, **kwargs: Any) -> Any:
+        out = self.env.reset(**kwargs)
+        self.frames, self.steps = [(0, self.env.render())], 0
+        return out
+
+    def step(self, action: np.ndarray) -> Any:
+        obs, reward, terminated, truncated, info = self.env.step(action)
+        self.steps += 1
+        if self.steps % self.stride == 0 or terminated or truncated:
+            self.frames.append((self.steps, self.env.render()))
+        return obs, reward, terminated, truncated, info
+
+
+def _strip(frames: list[tuple[int, np.ndarray]]) -> str:
+    from PIL import Image, ImageDraw
+
+    gap = 4
+    strip = Image.new("RGB", (len(frames) * (FRAME_PIXELS + gap) - gap, FRAME_PIXELS + 16), "white")
+    draw = ImageDraw.Draw(strip)
+    for i, (step, frame) in enumerate(frames):
+        image = Image.fromarray(np.asarray(frame, dtype=np.uint8)).resize((FRAME_PIXELS, FRAME_PIXELS))
+        strip.paste(image, (i * (FRAME_PIXELS + gap), 16))
+        draw.text((i * (FRAME_PIXELS + gap) + 2, 2), f"step {step}", fill="black")
+    buffer = io.BytesIO()
+    strip.save(buffer, format="PNG")
+    return "data:image/png;base64," + base64.b64encode(buffer.getvalue()).decode("ascii")
+
+
+class _Unrenderable(Exception):
+    """No GL backend would help: the run or its task cannot give frames."""
+
+
+def _replay(run_dir: Path, envs: dict[str, Any]) -> dict[str, Any]:
+    from modbench.core.decompose import DEFAULT, decomposed
+    from modbench.core.modules import Composer
+    from modbench.core.registry import make_task, task_spec
+    from modbench.learn.policies import PolicyController, PolicyFileError, load_policy
+    from modbench.learn.training import eval_seed, run_episode
+
+    config = read_json(run_dir / CONFIG_FILE) or {}
+    task, seed = config.get("task"), config.get("seed")
+    if not isinstance(task, str) or not isinstance(seed, int):
+        raise _Unrenderable(f"{run_dir / CONFIG_FILE}: no task or seed")
+    settings = config.get("resolved_settings") or config.get("settings") or {}
+    spec = decomposed(task_spec(task), settings.get("decomposition") or DEFAULT)
+    try:
+        saved = load_policy(run_dir / POLICY_FILE, spec)
+    except PolicyFileError as error:
+        raise _Unrenderable(str(error)) from None
+    if task not in envs:
+        probe = make_task(task)
+        modes = probe.metadata.get("render_modes", [])
+        probe.close()
+        if "rgb_array" not in modes:
+            raise _Unrenderable(f"{task} renders no frames (its adapter has no rgb_array renderer)")
+        envs[task] = make_task(task, render_mode="rgb_array")
+    recorder = _FrameRecorder(envs[task], frame_stride(spec.max_episode_steps))
+    composer = Composer(spec)
+    episode = run_episode(recorder, composer, PolicyController(saved, composer), None, seed=eval_seed(seed))  # type: ignore[arg-type]
+    outcome = "the task succeeded" if episode.success else "the task did not succeed"
+    note = (
+        f"seed {seed}, the first test episode of the run's evaluation seed, every {recorder.stride}th "
+        f"step of {len(episode)}: {outcome}"
+    )
+    return {"image": _strip(recorder.frames), "note": note}
+
+
+def main() -> None:
+    from modbench.experiments.builtins import load_builtin_tasks
+
+    load_builtin_tasks()
+    envs: dict[str, Any] = {}
+    results = []
+    for run_dir in json.loads(sys.stdin.read()):
+        try:
+            results.append(_replay(Path(run_dir), envs))
+        except _Unrenderable as error:
+            results.append({"error": str(error), "final": True})
+        except Exception as error:  # noqa: BLE001 - one run's failure costs its filmstrip only
+            results.append({"error": f"{type(error).__name__}: {str(error)[:300]}"})
+    for env in envs.values():
+        env.close()
+    print(json.dumps(results))
+
+
+if __name__ == "__main__":
+    main()

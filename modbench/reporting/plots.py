@@ -1,0 +1,149 @@
+"""The report's plots, each returned as a PNG data URI (embedded in the HTML: no external files)."""
+
+from __future__ import annotations
+
+import base64
+import io
+from typing import Any
+
+import numpy as np
+
+from modbench.analysis.metrics import THRESHOLD
+from modbench.analysis.results import Aggregate, ResultSet, curve_band
+from modbench.analysis.stats import interval_label
+
+REFERENCE_STYLE = {"linestyle": "--"}
+FLOOR_STYLE = {"color": "black", "linewidth": 0.9, "linestyle": (0, (5, 3))}  # dashed: the trivial floor
+
+
+def _pyplot() -> Any:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import seaborn as sns
+
+    sns.set_theme(style="whitegrid", context="paper")
+    return plt
+
+
+def png_data_uri(figure: Any) -> str:
+    buffer = io.BytesIO()
+    figure.savefig(buffer, format="png", dpi=110, bbox_inches="tight")
+    _pyplot().close(figure)
+    return "data:image/png;base64," + base64.b64encode(buffer.getvalue()).decode("ascii")
+
+
+def _colors(arms: list[str]) -> dict[str, Any]:
+    import seaborn as sns
+
+    return dict(zip(arms, sns.color_palette("tab10", max(3, len(arms))), strict=False))
+
+
+def _band(ax: Any, x: np.ndarray, curves: np.ndarray, label: str, color: Any, reference: bool) -> None:
+    mean, low, high = curve_band(curves)
+    style = REFERENCE_STYLE if reference else {}
+    band = interval_label(curves.shape[0])
+    ax.plot(x, mean, label=f"{label}: {band}", color=color, linewidth=1.8, **style)
+    if np.isfinite(low).all():
+        ax.fill_between(x, low, high, color=color, alpha=0.2, linewidth=0)
+
+
+def scenario_curves(results: ResultSet, scenario: str, arms: list[str], floor: float | None = None) -> str:
+    """Test success of the task (thesis Figs. 4-5), then of each module, against env steps: mean and
+    band per arm (``curve_band``: range below 5 seeds, 95% CI from 5, none from 1), one panel each;
+    ``floor``, the task's trivial floor, is a dashed horizontal line on the task panel."""
+    plt = _pyplot()
+    info = next(s for s in results.scenarios if s.name == scenario)
+    colors = _colors([a for a, _ in info.arms])
+    curves = {name: c for name in arms if (c := results.arm(scenario, name)) is not None}
+    modules = list(dict.fromkeys(m for c in curves.values() for m in c.modules))
+    panels = [("task", f"{info.target.split('/')[-1]}: task success")] + [(m, f"module {m}") for m in modules]
+    fig, axes = plt.subplots(1, len(panels), figsize=(3.5 * len(panels), 3.0), squeeze=False, sharey=True)
+    for ax, (quantity, title) in zip(axes[0], panels, strict=True):
+        for name, arm in curves.items():
+            if quantity == "task" or quantity in arm.modules:
+                values = arm.success if quantity == "task" else arm.modules[quantity]
+                _band(ax, arm.env_steps, values, name, colors[name], name == info.reference)
+        ax.axhline(THRESHOLD, color="grey", linewidth=0.8, linestyle=":")
+        if quantity == "task" and floor is not None:
+            ax.axhline(floor, label=f"floor {floor:.3f} (solved at reset)", **FLOOR_STYLE)
+        ax.set(title=title, xlabel="env steps", ylim=(-0.03, 1.03))
+    axes[0][0].set_ylabel("test success rate")
+    axes[0][0].legend(loc="best", fontsize=7)
+    fig.tight_layout()
+    return png_data_uri(fig)
+
+
+def _errors(points: np.ndarray) -> list[np.ndarray]:
+    """Error-bar lengths below and above ``points[:, 0]`` from ``(value, low, high)`` rows; 0 where
+    there is no interval (1 seed: NaN bounds)."""
+    return [np.nan_to_num(points[:, 0] - points[:, 1]), np.nan_to_num(points[:, 2] - points[:, 0])]
+
+
+def aggregate_plot(aggregates: list[Aggregate]) -> str:
+    """IQM with its interval per arm, and the probability of improvement over DDPG+HER (intervals of
+    the kind ``Aggregate``'s labels say; none from 1 seed)."""
+    plt = _pyplot()
+    scores = list(dict.fromkeys(a.score for a in aggregates))
+    fig, axes = plt.subplots(len(scores), 2, figsize=(8.0, 1.0 + 0.45 * len(aggregates)), squeeze=False)
+    for row, score in zip(axes, scores, strict=True):
+        chosen = [a for a in aggregates if a.score == score]
+        ys = np.arange(len(chosen))
+        iqm = np.array([a.iqm for a in chosen])
+        row[0].errorbar(iqm[:, 0], ys, xerr=_errors(iqm), fmt="o", capsize=3)
+        row[0].set(
+            yticks=ys, yticklabels=[a.arm for a in chosen], xlabel=f"IQM of {score}", xlim=(-0.03, 1.03)
+        )
+        with_poi = [a for a in chosen if a.improvement is not None]
+        ys2 = np.arange(len(with_poi))
+        if with_poi:
+            poi = np.array([a.improvement for a in with_poi])
+            row[1].errorbar(poi[:, 0], ys2, xerr=_errors(poi), fmt="s", capsize=3)
+        row[1].axvline(0.5, color="grey", linewidth=0.8, linestyle=":")
+        row[1].set(
+            yticks=ys2, yticklabels=[a.arm for a in with_poi], xlim=(-0.03, 1.03),
+            title=f"P(arm > DDPG+HER), {score}",
+        )  # fmt: skip
+    fig.tight_layout()
+    return png_data_uri(fig)
+
+
+def similarity_heatmap(results: ResultSet) -> str | None:
+    """Descriptor similarity of every module of the scenarios' targets to every stored module of
+    the repository the runs used (what M-DDPG ranks before a transfer)."""
+    from modbench.core.registry import task_spec
+    from modbench.experiments.builtins import load_builtin_tasks
+    from modbench.mddpg.repository import SHIPPED, ModuleRepository
+    from modbench.mddpg.similarity import descriptor_similarity
+
+    repos = {(c.get("settings") or {}).get("repo") for c in results.configs if c.get("agent") == "mddpg"}
+    if not repos:
+        return None
+    root = next(iter(repos)) or SHIPPED
+    try:
+        load_builtin_tasks()
+        stored = ModuleRepository(root).descriptors()
+        targets = [(s.target, task_spec(s.target)) for s in results.scenarios]
+    except Exception:  # noqa: BLE001 - a missing repository or task costs the heatmap, not the report
+        return None
+    if not stored:
+        return None
+    rows = [
+        (f"{tid.split('/')[-1]}:{m.name}", spec, m)
+        for tid, spec in dict(targets).items()
+        for m in spec.modules
+    ]
+    matrix = np.array([[descriptor_similarity(spec, m, d) for d in stored] for _, spec, m in rows])
+    plt = _pyplot()
+    import seaborn as sns
+
+    fig, ax = plt.subplots(figsize=(1.2 + 1.1 * len(stored), 1.0 + 0.45 * len(rows)))
+    sns.heatmap(
+        matrix, annot=True, fmt=".2f", vmin=0, vmax=1, cmap="viridis", ax=ax,
+        cbar_kws={"label": "similarity"},
+        xticklabels=[f"{d.task.split('/')[-1]}:{d.module}" for d in stored], yticklabels=[r[0] for r in rows],
+    )  # fmt: skip
+    ax.set(xlabel="stored module", ylabel="target module")
+    ax.tick_params(axis="x", rotation=35)
+    return png_data_uri(fig)
