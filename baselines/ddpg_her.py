@@ -14,13 +14,14 @@ from typing import Any
 import numpy as np
 
 from modbench.core.decompose import DEFAULT, decomposed
+from modbench.core.episodes import Episode
 from modbench.core.modules import Composer
 from modbench.core.registry import make_task, task_spec
 from modbench.core.validate import checked
 from modbench.learn.agents import Budget, EvalPoint, OnEpoch
 from modbench.learn.ddpg import DDPGConfig, DDPGLearner
 from modbench.learn.replay import Segment
-from modbench.learn.training import Episode, train_loop
+from modbench.learn.training import train_loop
 
 
 class MonolithicController:

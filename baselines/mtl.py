@@ -46,6 +46,7 @@ from modbench.core.registry import task_spec
 from modbench.learn.agents import Budget, EvalPoint, OnEpoch
 from modbench.learn.ddpg import DDPGConfig, DDPGLearner, mlp
 from modbench.learn.replay import Batch, HERBuffer
+from modbench.learn.training import update_learners
 
 
 class TaskContext:
@@ -215,10 +216,9 @@ class MultiTaskAgent:
                 for source, controller in zip(sources, controllers, strict=True):
                     learner.select(source.id)
                     source.collect(learner, controller, rng, budget.episodes_per_cycle)
-                for _ in range(budget.updates_per_cycle):
-                    learner.update(batch)
-                    updates += 1
-                learner.update_targets()
+                updates += update_learners(
+                    [learner], batch, budget.updates_per_cycle, "multi-task pre-training"
+                )
             success = {}
             for source, controller in zip(sources, controllers, strict=True):
                 learner.select(source.id)

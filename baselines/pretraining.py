@@ -29,6 +29,7 @@ from typing import Any
 import gymnasium
 import numpy as np
 
+from modbench.core.episodes import Episode, run_episode
 from modbench.core.errors import ModbenchError
 from modbench.core.features import ACTION_DIM, CANONICAL_LAYOUT, embed_canonical
 from modbench.core.modules import Composer
@@ -37,7 +38,7 @@ from modbench.core.spec import TaskSpec
 from modbench.learn.agents import Budget, EvalPoint, OnEpoch
 from modbench.learn.ddpg import DDPGConfig, DDPGLearner
 from modbench.learn.replay import Segment
-from modbench.learn.training import Episode, evaluate, run_episode, train_loop
+from modbench.learn.training import evaluate, train_loop, update_learners
 
 CANONICAL_DIM = CANONICAL_LAYOUT.size  # 25
 GOAL_DIM = 3
@@ -207,10 +208,7 @@ def train_cycle(
 ) -> int:
     """One cycle of the target budget's structure on a source task; returns the updates made."""
     source.collect(learner, controller, rng, budget.episodes_per_cycle)
-    for _ in range(budget.updates_per_cycle):
-        learner.update(batch_size)
-    learner.update_targets()
-    return budget.updates_per_cycle
+    return update_learners([learner], batch_size, budget.updates_per_cycle, f"pre-training on {source.id}")
 
 
 RewardFn = Callable[[np.ndarray, np.ndarray], np.ndarray]

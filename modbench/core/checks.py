@@ -19,6 +19,7 @@ import gymnasium
 import numpy as np
 from gymnasium.utils.env_checker import check_env
 
+from modbench.core.episodes import run_episode
 from modbench.core.features import ACTION_DIM, FeatureLayout
 from modbench.core.modules import Composer
 from modbench.core.registry import make_task, task_spec
@@ -60,27 +61,33 @@ def seeking_action(composer: Composer, obs: dict[str, np.ndarray], noise: np.nda
     return np.clip(action + noise, -1.0, 1.0).astype(np.float32)
 
 
+class _Scripted:
+    """Acts at random (the env's own action space) or by the sub-goal-seeking script, plus noise."""
+
+    def __init__(self, env: gymnasium.Env, composer: Composer, policy: str, noise: float, seed: int) -> None:
+        self.env, self.composer, self.policy, self.noise = env, composer, policy, noise
+        self.rng = np.random.default_rng(seed)
+
+    def act(self, obs: dict[str, np.ndarray], active: int, rng: np.random.Generator | None) -> np.ndarray:
+        if self.policy == "random":
+            return np.asarray(self.env.action_space.sample())
+        return seeking_action(self.composer, obs, self.noise * self.rng.standard_normal(ACTION_DIM))
+
+
 def rollout(env: gymnasium.Env, spec: TaskSpec, seed: int, policy: str, noise: float = 0.0) -> Rollout:
-    """Run one episode with ``policy`` "random" or "seeking" (the sub-goal-seeking script)."""
-    rng = np.random.default_rng(seed)
+    """Run one episode with ``policy`` "random" or "seeking" (the sub-goal-seeking script), at most
+    ``spec.max_episode_steps`` steps (an adapter that never truncates is still stopped)."""
     composer = Composer(spec)
-    obs, info = env.reset(seed=seed)
     env.action_space.seed(seed)
-    record = Rollout([obs], [], [], [info], [composer.reset(obs["observation"], obs["desired_goal"])])
-    for _ in range(spec.max_episode_steps):
-        if policy == "random":
-            action = env.action_space.sample()
-        else:
-            action = seeking_action(composer, obs, noise * rng.standard_normal(ACTION_DIM))
-        obs, reward, terminated, truncated, info = env.step(action)
-        record.observations.append(obs)
-        record.actions.append(np.asarray(action))
-        record.rewards.append(float(reward))
-        record.infos.append(info)
-        record.active_modules.append(composer.step(obs["observation"], obs["desired_goal"]))
-        if terminated or truncated:
-            break
-    return record
+    infos: list[dict[str, Any]] = []
+    limited = gymnasium.wrappers.TimeLimit(env, spec.max_episode_steps)
+    episode = run_episode(limited, composer, _Scripted(env, composer, policy, noise, seed), None, seed, infos)
+    observations = [
+        {"observation": o, "achieved_goal": a, "desired_goal": d}
+        for o, a, d in zip(episode.observations, episode.achieved_goals, episode.desired_goals, strict=True)
+    ]
+    return Rollout(observations, list(episode.actions), [float(r) for r in episode.rewards], infos,
+                   [int(m) for m in episode.active])  # fmt: skip
 
 
 def _stack(rollouts: list[Rollout], key: str) -> np.ndarray:

@@ -11,40 +11,17 @@ from __future__ import annotations
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Protocol
+from typing import Protocol
 
 import gymnasium
 import numpy as np
 
+from modbench.core.episodes import Actor, Episode, module_successes, run_episode
 from modbench.core.errors import ModbenchError
 from modbench.core.modules import Composer
 from modbench.learn.agents import Budget, EvalPoint, OnEpoch
 from modbench.learn.ddpg import DDPGLearner
 from modbench.learn.replay import Segment
-
-
-@dataclass(frozen=True)
-class Episode:
-    """One rollout of T steps: observations[t] precede actions[t]; active[t] is the module acting on it."""
-
-    observations: np.ndarray  # (T+1, obs_dim), the task's canonical observation
-    achieved_goals: np.ndarray  # (T+1, 3)
-    desired_goals: np.ndarray  # (T+1, 3)
-    actions: np.ndarray  # (T, 4)
-    active: np.ndarray  # (T+1,) int, composer's active module after each observation
-    rewards: np.ndarray  # (T,)
-    success: bool  # info["is_success"] at the last step
-
-    def __len__(self) -> int:
-        return int(self.actions.shape[0])
-
-
-class Actor(Protocol):
-    """What acts in an episode: all that evaluation, probes and replays need."""
-
-    def act(self, obs: dict[str, np.ndarray], active: int, rng: np.random.Generator | None) -> np.ndarray:
-        """The action for ``obs`` while module ``active`` is in control; explore when ``rng`` is given."""
-        ...
 
 
 class Controller(Actor, Protocol):
@@ -63,43 +40,6 @@ class Controller(Actor, Protocol):
 def eval_seed(seed: int) -> int:
     """The seed of a run's evaluation environment (kept apart from its training environment's)."""
     return seed + 1_000_003
-
-
-def run_episode(
-    env: gymnasium.Env,
-    composer: Composer,
-    controller: Actor,
-    rng: np.random.Generator | None,
-    seed: int | None = None,
-) -> Episode:
-    obs, _ = env.reset(seed=seed)
-    observations, achieved, desired = [obs["observation"]], [obs["achieved_goal"]], [obs["desired_goal"]]
-    active = [composer.reset(obs["observation"], obs["desired_goal"])]
-    actions, rewards = [], []
-    info: dict[str, Any] = {}
-    while True:
-        action = controller.act(obs, active[-1], rng)
-        obs, reward, terminated, truncated, info = env.step(action)
-        actions.append(action)
-        rewards.append(reward)
-        observations.append(obs["observation"])
-        achieved.append(obs["achieved_goal"])
-        desired.append(obs["desired_goal"])
-        active.append(composer.step(obs["observation"], obs["desired_goal"]))
-        if terminated or truncated:
-            break
-    return Episode(
-        np.asarray(observations), np.asarray(achieved), np.asarray(desired), np.asarray(actions),
-        np.asarray(active), np.asarray(rewards, dtype=np.float64), bool(info.get("is_success", False)),
-    )  # fmt: skip
-
-
-def module_successes(episode: Episode, module_names: tuple[str, ...]) -> dict[str, bool]:
-    """A module succeeded if it handed control on; the last module if the task succeeded."""
-    reached = int(episode.active.max())
-    out = {name: reached > i for i, name in enumerate(module_names[:-1])}
-    out[module_names[-1]] = episode.success
-    return out
 
 
 @dataclass(frozen=True)
@@ -151,13 +91,28 @@ def evaluate(env: gymnasium.Env, composer: Composer, controller: Actor, episodes
     )
 
 
-def check_finite(learner_losses: list[tuple[float, float]], epoch: int) -> None:
+def check_finite(learner_losses: list[tuple[float, float]], where: str) -> None:
     for critic, actor in learner_losses:
         if not (np.isfinite(critic) and np.isfinite(actor)):
             raise ModbenchError(
-                f"training diverged in epoch {epoch}: critic loss {critic}, actor loss {actor} "
+                f"training diverged in {where}: critic loss {critic}, actor loss {actor} "
                 "(lower the learning rates or check the task's rewards)"
             )
+
+
+def update_learners(learners: list[DDPGLearner], batch_size: int, updates: int, where: str) -> int:
+    """The learning half of a cycle: ``updates`` rounds of one update of every learner that holds
+    samples, the last round checked for divergence (``where`` names the phase in the message),
+    then every learner's target networks moved. Returns the rounds made."""
+    losses = []
+    for _ in range(updates):
+        for learner in learners:
+            if learner.buffer.stored:
+                losses.append(learner.update(batch_size))
+    check_finite(losses[-len(learners) :], where)
+    for learner in learners:
+        learner.update_targets()
+    return updates
 
 
 def train_loop(
@@ -231,15 +186,9 @@ def train_loop(
                     stored[index].append(segment)
             for learner, segments in zip(controller.learners, stored, strict=True):
                 learner.store(segments)
-            losses = []
-            for _ in range(budget.updates_per_cycle):
-                for learner in controller.learners:
-                    if learner.buffer.stored:
-                        losses.append(learner.update(batch_size))
-                updates += 1
-            check_finite(losses[-len(controller.learners) :], epoch)
-            for learner in controller.learners:
-                learner.update_targets()
+            updates += update_learners(
+                controller.learners, batch_size, budget.updates_per_cycle, f"epoch {epoch}"
+            )
         record(epoch)
         if budget.stops_after(curve):
             break

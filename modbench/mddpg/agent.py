@@ -35,6 +35,7 @@ import numpy as np
 from modbench import __version__
 from modbench.core.decompose import DEFAULT as DEFAULT_DECOMPOSITION
 from modbench.core.decompose import decomposed
+from modbench.core.episodes import Episode
 from modbench.core.errors import ModbenchError
 from modbench.core.features import ACTION_DIM
 from modbench.core.modules import Composer, ModuleView
@@ -52,7 +53,7 @@ from modbench.learn.ddpg import (
     load_learner_tensors,
 )
 from modbench.learn.replay import Segment
-from modbench.learn.training import Episode, train_loop
+from modbench.learn.training import train_loop
 from modbench.mddpg.repository import SHIPPED, ModuleDescriptor, ModuleRepository, RepositoryError
 from modbench.mddpg.similarity import Match, rank
 

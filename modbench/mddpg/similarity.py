@@ -164,10 +164,10 @@ def probe_success(
     import numpy as np
 
     from modbench.core.checks import seeking_action
+    from modbench.core.episodes import module_successes, run_episode
     from modbench.core.modules import Composer
     from modbench.core.registry import make_task, task_spec
     from modbench.learn.ddpg import DDPGConfig, DDPGLearner, load_learner_tensors
-    from modbench.learn.training import module_successes, run_episode
 
     spec = task_spec(task_id)
     composer = Composer(spec)

@@ -149,10 +149,11 @@ class _Unrenderable(Exception):
 
 def _replay(run_dir: Path, envs: dict[str, Any]) -> dict[str, Any]:
     from modbench.core.decompose import DEFAULT, decomposed
+    from modbench.core.episodes import run_episode
     from modbench.core.modules import Composer
     from modbench.core.registry import make_task, task_spec
     from modbench.learn.policies import PolicyController, PolicyFileError, load_policy
-    from modbench.learn.training import eval_seed, run_episode
+    from modbench.learn.training import eval_seed
 
     config = read_json(run_dir / CONFIG_FILE) or {}
     task, seed = config.get("task"), config.get("seed")

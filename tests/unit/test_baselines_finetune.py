@@ -57,3 +57,15 @@ def test_finetune_pretrains_its_source_for_the_stated_budget_and_trains_the_targ
 def test_finetune_copies_one_network():
     with pytest.raises(ModbenchError, match="copies one source network"):
         make_agent("finetune", sources=["modbench/ToyReach-v0", "modbench/FetchReach-v0"])
+
+
+@pytest.mark.parametrize("agent", ["finetune", "mtl_onehot", "reptile"])
+def test_a_diverging_pre_training_stops_with_one_line(agent):
+    # learning rates this large turn the weights to inf in the first updates: the losses are NaN
+    diverging = {**SMALL, "lr_actor": 1e38, "lr_critic": 1e38}
+    trainer = make_agent(agent, sources=["modbench/ToyReach-v0"], **diverging)
+    with pytest.raises(
+        ModbenchError,
+        match="training diverged in (pre-training on modbench/ToyReach-v0|multi-task pre-training)",
+    ):
+        trainer.train("modbench/ToyPush-v0", TINY, seed=0)

@@ -5,13 +5,14 @@ import pytest
 
 from modbench.cli import main
 from modbench.core.decompose import decomposed, resolve, shipped
+from modbench.core.episodes import Episode
 from modbench.core.errors import ModbenchError, SpecError, UnknownNameError
 from modbench.core.modules import BEHIND_OBJECT_OFFSET, Composer, ModuleView, object_between_fingers
 from modbench.core.registry import task_ids, task_spec
 from modbench.core.spec import ALL_FEATURES, REACH_FEATURES
 from modbench.experiments.matrix import load_matrix
 from modbench.learn.agents import Budget, make_agent
-from modbench.learn.training import Episode, handover_behind
+from modbench.learn.training import handover_behind
 from modbench.mddpg.agent import ModularController
 from modbench.mddpg.repository import SHIPPED, ModuleRepository
 

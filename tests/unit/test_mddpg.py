@@ -231,9 +231,9 @@ def test_malformed_descriptor_is_reported_by_name(toy_repo, tmp_path):
 
 
 def test_each_module_learns_only_from_its_own_segment():
+    from modbench.core.episodes import Episode
     from modbench.core.modules import Composer
     from modbench.core.registry import task_spec
-    from modbench.learn.training import Episode
     from modbench.mddpg.agent import ModularController
 
     spec = task_spec("modbench/ToyPush-v0")

@@ -10,13 +10,14 @@ from safetensors.numpy import load_file, save_file
 
 from modbench.baselines.ddpg_her import MonolithicController
 from modbench.baselines.pretraining import CANONICAL_DIM, CanonicalController
+from modbench.core.episodes import run_episode
 from modbench.core.modules import Composer
 from modbench.core.registry import make_task, task_spec
 from modbench.experiments.store import POLICY_FILE
 from modbench.learn.agents import Budget
 from modbench.learn.ddpg import DDPGConfig, DDPGLearner
 from modbench.learn.policies import PolicyController, PolicyFileError, load_policy
-from modbench.learn.training import eval_seed, run_episode, train_loop
+from modbench.learn.training import eval_seed, train_loop
 from modbench.mddpg.agent import ModularController
 from modbench.reporting.filmstrip import FRAME_EVERY, MAX_FRAMES, filmstrips, frame_stride
 
