@@ -7,8 +7,6 @@ The module graph is still followed during rollouts, only to report per-module su
 
 from __future__ import annotations
 
-from dataclasses import asdict
-from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -16,10 +14,11 @@ import numpy as np
 from modbench.core.decompose import DEFAULT, decomposed
 from modbench.core.episodes import Episode
 from modbench.core.modules import Composer
-from modbench.core.registry import make_task, task_spec
+from modbench.core.registry import task_spec
 from modbench.core.validate import checked
-from modbench.learn.agents import Budget, EvalPoint, OnEpoch
-from modbench.learn.ddpg import DDPGConfig, DDPGLearner
+from modbench.learn.agents import EvalPoint, TargetRun
+from modbench.learn.base import LearnerAgent
+from modbench.learn.ddpg import DDPGLearner
 from modbench.learn.replay import Segment
 from modbench.learn.training import train_loop
 
@@ -40,46 +39,28 @@ class MonolithicController:
         return [(0, segment)]
 
 
-class DDPGHerAgent:
+class DDPGHerAgent(LearnerAgent):
     def __init__(self, device: str = "cpu", decomposition: str = DEFAULT, **config: Any) -> None:
-        self.device = device
+        super().__init__(device, **config)
         self.decomposition = checked(decomposition, str, "ddpg_her: decomposition")
-        self.config = DDPGConfig(**config)
 
-    def settings(self) -> dict[str, Any]:
-        return {"device": self.device, "decomposition": self.decomposition, **asdict(self.config)}
+    def own_settings(self) -> dict[str, Any]:
+        return {"decomposition": self.decomposition}
 
-    def run_info(self) -> dict[str, Any]:
-        return {}
-
-    def train(
-        self,
-        task_id: str,
-        budget: Budget,
-        seed: int,
-        on_epoch: OnEpoch | None = None,
-        checkpoint: Path | None = None,
-    ) -> list[EvalPoint]:
-        spec = decomposed(task_spec(task_id), self.decomposition)
-        env, eval_env = make_task(task_id), make_task(task_id)
-        goal_env: Any = env.unwrapped
-        obs_space: Any = env.observation_space
+    def fit(self, run: TargetRun) -> list[EvalPoint]:
+        spec = decomposed(task_spec(run.task_id), self.decomposition)
+        obs_space: Any = run.env.observation_space
         learner = DDPGLearner(
             obs_dim=obs_space["observation"].shape[0],
             goal_dim=obs_space["desired_goal"].shape[0],
-            action_dim=env.action_space.shape[0],  # type: ignore[index]
+            action_dim=run.env.action_space.shape[0],  # type: ignore[index]
             max_length=spec.max_episode_steps,
-            reward_fn=lambda achieved, desired: goal_env.compute_reward(achieved, desired, None),
+            reward_fn=run.reward,
             config=self.config,
-            seed=seed,
+            seed=run.seed,
             device=self.device,
         )
-        batch = self.config.batch_size * budget.workers_equivalent
-        try:
-            return train_loop(
-                env, eval_env, Composer(spec), MonolithicController(learner), budget, seed, batch, on_epoch,
-                checkpoint,
-            )  # fmt: skip
-        finally:
-            env.close()
-            eval_env.close()
+        return train_loop(
+            run.env, run.eval_env, Composer(spec), MonolithicController(learner), run.budget, run.seed,
+            run.batch_size, run.on_epoch, run.checkpoint,
+        )  # fmt: skip

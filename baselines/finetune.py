@@ -14,8 +14,6 @@ features are zero, the weights reading them untrained).
 from __future__ import annotations
 
 import time
-from dataclasses import asdict
-from pathlib import Path
 from typing import Any
 
 from modbench.baselines.pretraining import (
@@ -25,17 +23,17 @@ from modbench.baselines.pretraining import (
     explore_rng,
     open_sources,
     pretraining_info,
-    target_reward,
     train_cycle,
     train_target,
 )
 from modbench.core.errors import ModbenchError
 from modbench.core.registry import task_spec
-from modbench.learn.agents import Budget, EvalPoint, OnEpoch
-from modbench.learn.ddpg import DDPGConfig, learner_tensors, load_learner_tensors
+from modbench.learn.agents import EvalPoint, TargetRun
+from modbench.learn.base import LearnerAgent
+from modbench.learn.ddpg import learner_tensors, load_learner_tensors
 
 
-class FinetuneAgent:
+class FinetuneAgent(LearnerAgent):
     def __init__(
         self,
         sources: list[str] | str | None = None,
@@ -50,27 +48,15 @@ class FinetuneAgent:
                 "finetune: copies one source network; name one source task, got "
                 f"{list(self.pretraining.sources)}"
             )
-        self.device = device
-        self.config = DDPGConfig(**config)
-        self.info: dict[str, Any] = {}
+        super().__init__(device, **config)
 
-    def settings(self) -> dict[str, Any]:
-        return {**self.pretraining.settings(), "device": self.device, **asdict(self.config)}
+    def own_settings(self) -> dict[str, Any]:
+        return self.pretraining.settings()
 
-    def run_info(self) -> dict[str, Any]:
-        return self.info
-
-    def train(
-        self,
-        task_id: str,
-        budget: Budget,
-        seed: int,
-        on_epoch: OnEpoch | None = None,
-        checkpoint: Path | None = None,
-    ) -> list[EvalPoint]:
+    def fit(self, run: TargetRun) -> list[EvalPoint]:
         started = time.perf_counter()
-        task_spec(task_id)
-        (source,) = open_sources(self.pretraining, task_id, seed)
+        budget, seed = run.budget, run.seed
+        (source,) = open_sources(self.pretraining, run.task_id, seed)
         try:
             cycles = self.pretraining.cycles_per_source("finetune", budget)
             learner = canonical_learner(
@@ -79,8 +65,9 @@ class FinetuneAgent:
             )  # fmt: skip
             controller = CanonicalController(learner, source.spec)
             rng = explore_rng(seed)
-            batch = self.config.batch_size * budget.workers_equivalent
-            updates = sum(train_cycle(source, learner, controller, rng, budget, batch) for _ in range(cycles))
+            updates = sum(
+                train_cycle(source, learner, controller, rng, budget, run.batch_size) for _ in range(cycles)
+            )
             success = {source.id: source.success(controller, budget.test_episodes)}
             tensors = learner_tensors(learner)
             self.info = {
@@ -91,11 +78,6 @@ class FinetuneAgent:
             }
         finally:
             source.close()
-        env, eval_env, reward_fn = target_reward(task_id)
-        try:
-            target = canonical_learner(task_spec(task_id), reward_fn, self.config, seed, self.device)
-            load_learner_tensors(target, tensors)
-            return train_target(target, task_id, (env, eval_env), budget, seed, on_epoch, checkpoint)
-        finally:
-            env.close()
-            eval_env.close()
+        target = canonical_learner(task_spec(run.task_id), run.reward, self.config, seed, self.device)
+        load_learner_tensors(target, tensors)
+        return train_target(target, run)

@@ -24,8 +24,6 @@ from __future__ import annotations
 
 import time
 from collections.abc import Iterable
-from dataclasses import asdict
-from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -39,14 +37,14 @@ from modbench.baselines.pretraining import (
     explore_rng,
     open_sources,
     pretraining_info,
-    target_reward,
     train_cycle,
     train_target,
 )
 from modbench.core.errors import ModbenchError
 from modbench.core.registry import task_spec
-from modbench.learn.agents import Budget, EvalPoint, OnEpoch
-from modbench.learn.ddpg import DDPGConfig, DDPGLearner, learner_tensors, load_learner_tensors
+from modbench.learn.agents import Budget, EvalPoint, TargetRun
+from modbench.learn.base import LearnerAgent
+from modbench.learn.ddpg import DDPGLearner, learner_tensors, load_learner_tensors
 from modbench.learn.replay import Batch
 
 META_OPTIMIZERS = ("adam", "sgd")
@@ -123,7 +121,7 @@ def learner_parameters(learner: DDPGLearner) -> list[torch.Tensor]:
 # --- the agents ---------------------------------------------------------------------------------
 
 
-class _MetaInitAgent:
+class _MetaInitAgent(LearnerAgent):
     name = ""
     method = ""
 
@@ -151,24 +149,17 @@ class _MetaInitAgent:
         self.inner_cycles = inner_cycles
         self.meta_lr = float(meta_lr)
         self.meta_optimizer = meta_optimizer
-        self.device = device
-        self.config = DDPGConfig(**config)
-        self.info: dict[str, Any] = {}
+        super().__init__(device, **config)
 
     def _meta_settings(self) -> dict[str, Any]:
         raise NotImplementedError
 
-    def settings(self) -> dict[str, Any]:
-        return {
-            **self.pretraining.settings(), "inner_cycles": self.inner_cycles, **self._meta_settings(),
-            "device": self.device, **asdict(self.config),
-        }  # fmt: skip
+    def own_settings(self) -> dict[str, Any]:
+        return {**self.pretraining.settings(), "inner_cycles": self.inner_cycles, **self._meta_settings()}
 
-    def run_info(self) -> dict[str, Any]:
-        return self.info
-
-    def meta_train(self, task_id: str, budget: Budget, seed: int) -> dict[str, np.ndarray]:
-        """The meta-initialization (actor, critic, normalizer statistics) over the sources."""
+    def meta_train(self, task_id: str, budget: Budget, seed: int, batch: int) -> dict[str, np.ndarray]:
+        """The meta-initialization (actor, critic, normalizer statistics) over the sources, with
+        updates on ``batch`` samples."""
         started = time.perf_counter()
         sources = open_sources(self.pretraining, task_id, seed)
         try:
@@ -207,7 +198,6 @@ class _MetaInitAgent:
                 else torch.optim.Adam(meta.parameters(), lr=self.meta_lr)
             )
             rng = explore_rng(seed)
-            batch = self.config.batch_size * budget.workers_equivalent
             updates = 0
             for _ in range(iterations):
                 per_task = []
@@ -245,24 +235,11 @@ class _MetaInitAgent:
     def _meta_gradient(self, meta: MetaParameters, learner: DDPGLearner, batch: int) -> list[torch.Tensor]:
         raise NotImplementedError
 
-    def train(
-        self,
-        task_id: str,
-        budget: Budget,
-        seed: int,
-        on_epoch: OnEpoch | None = None,
-        checkpoint: Path | None = None,
-    ) -> list[EvalPoint]:
-        task_spec(task_id)
-        tensors = self.meta_train(task_id, budget, seed)
-        env, eval_env, reward_fn = target_reward(task_id)
-        try:
-            target = canonical_learner(task_spec(task_id), reward_fn, self.config, seed, self.device)
-            load_learner_tensors(target, tensors)
-            return train_target(target, task_id, (env, eval_env), budget, seed, on_epoch, checkpoint)
-        finally:
-            env.close()
-            eval_env.close()
+    def fit(self, run: TargetRun) -> list[EvalPoint]:
+        tensors = self.meta_train(run.task_id, run.budget, run.seed, run.batch_size)
+        target = canonical_learner(task_spec(run.task_id), run.reward, self.config, run.seed, self.device)
+        load_learner_tensors(target, tensors)
+        return train_target(target, run)
 
 
 class ReptileAgent(_MetaInitAgent):

@@ -19,8 +19,6 @@ replays the sources' pre-training data in the same batch; no source env steps ar
 from __future__ import annotations
 
 import time
-from dataclasses import asdict
-from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -38,13 +36,13 @@ from modbench.baselines.pretraining import (
     explore_rng,
     open_sources,
     pretraining_info,
-    target_reward,
     train_target,
 )
 from modbench.core.errors import ModbenchError
 from modbench.core.registry import task_spec
-from modbench.learn.agents import Budget, EvalPoint, OnEpoch
-from modbench.learn.ddpg import DDPGConfig, DDPGLearner, mlp
+from modbench.learn.agents import EvalPoint, TargetRun
+from modbench.learn.base import LearnerAgent
+from modbench.learn.ddpg import DDPGLearner, mlp
 from modbench.learn.replay import Batch, HERBuffer
 from modbench.learn.training import update_learners
 
@@ -135,7 +133,7 @@ class MultiTaskLearner(DDPGLearner):
             self.context.rows = None
 
 
-class MultiTaskAgent:
+class MultiTaskAgent(LearnerAgent):
     name = ""
     heads = False
     conditioning = ""
@@ -160,18 +158,10 @@ class MultiTaskAgent:
             raise ModbenchError(f"{self.name}: joint must be true or false, got {joint!r}")
         self.target_slot = target_slot
         self.joint = joint
-        self.device = device
-        self.config = DDPGConfig(**config)
-        self.info: dict[str, Any] = {}
+        super().__init__(device, **config)
 
-    def settings(self) -> dict[str, Any]:
-        return {
-            **self.pretraining.settings(), "target_slot": self.target_slot, "joint": self.joint,
-            "device": self.device, **asdict(self.config),
-        }  # fmt: skip
-
-    def run_info(self) -> dict[str, Any]:
-        return self.info
+    def own_settings(self) -> dict[str, Any]:
+        return {**self.pretraining.settings(), "target_slot": self.target_slot, "joint": self.joint}
 
     def _buffer(self, spec_steps: int, reward_fn: RewardFn, transitions: int) -> HERBuffer:
         config = self.config
@@ -180,24 +170,17 @@ class MultiTaskAgent:
             CANONICAL_DIM, GOAL_DIM, ACTION_DIM, spec_steps, capacity, reward_fn, config.replay_k
         )
 
-    def train(
-        self,
-        task_id: str,
-        budget: Budget,
-        seed: int,
-        on_epoch: OnEpoch | None = None,
-        checkpoint: Path | None = None,
-    ) -> list[EvalPoint]:
+    def fit(self, run: TargetRun) -> list[EvalPoint]:
         started = time.perf_counter()
+        task_id, budget, seed, batch = run.task_id, run.budget, run.seed, run.batch_size
         spec = task_spec(task_id)
         sources = open_sources(self.pretraining, task_id, seed)
-        env, eval_env, reward_fn = target_reward(task_id)
         try:
             cycles = self.pretraining.cycles_per_source(self.name, budget)
             names = list(self.pretraining.sources)
             slots = len(names) + (1 if self.target_slot == "new" else 0)
             learner = canonical_learner(
-                spec, reward_fn, self.config, seed, self.device,
+                spec, run.reward, self.config, seed, self.device,
                 learner_class=MultiTaskLearner, slots=slots, heads=self.heads,
             )  # fmt: skip
             assert isinstance(learner, MultiTaskLearner)
@@ -209,7 +192,6 @@ class MultiTaskAgent:
                 learner.add_task(source.id, i, self._buffer(steps, source.reward_fn, transitions))
             controllers = [CanonicalController(learner, s.spec) for s in sources]
             rng = explore_rng(seed)
-            batch = self.config.batch_size * budget.workers_equivalent
             learner.trained = names
             updates = 0
             for _ in range(cycles):
@@ -242,12 +224,10 @@ class MultiTaskAgent:
             sources = []
             learner.select(task_id)
             learner.trained = [task_id, *names] if self.joint else [task_id]
-            return train_target(learner, task_id, (env, eval_env), budget, seed, on_epoch, checkpoint)
+            return train_target(learner, run)
         finally:
             for source in sources:
                 source.close()
-            env.close()
-            eval_env.close()
 
 
 class OneHotAgent(MultiTaskAgent):

@@ -23,10 +23,8 @@ import dataclasses
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Any
 
-import gymnasium
 import numpy as np
 
 from modbench.core.episodes import Episode, run_episode
@@ -35,7 +33,7 @@ from modbench.core.features import ACTION_DIM, CANONICAL_LAYOUT, embed_canonical
 from modbench.core.modules import Composer
 from modbench.core.registry import make_task, task_spec
 from modbench.core.spec import TaskSpec
-from modbench.learn.agents import Budget, EvalPoint, OnEpoch
+from modbench.learn.agents import Budget, EvalPoint, TargetRun
 from modbench.learn.ddpg import DDPGConfig, DDPGLearner
 from modbench.learn.replay import Segment
 from modbench.learn.training import evaluate, train_loop, update_learners
@@ -214,28 +212,15 @@ def train_cycle(
 RewardFn = Callable[[np.ndarray, np.ndarray], np.ndarray]
 
 
-def target_reward(task_id: str) -> tuple[gymnasium.Env, gymnasium.Env, RewardFn]:
-    env, eval_env = make_task(task_id), make_task(task_id)
-    goal_env: Any = env.unwrapped
-    return env, eval_env, lambda achieved, desired: goal_env.compute_reward(achieved, desired, None)
-
-
-def train_target(
-    learner: DDPGLearner,
-    task_id: str,
-    envs: tuple[gymnasium.Env, gymnasium.Env],
-    budget: Budget,
-    seed: int,
-    on_epoch: OnEpoch | None,
-    checkpoint: Path | None,
-) -> list[EvalPoint]:
+def train_target(learner: DDPGLearner, run: TargetRun) -> list[EvalPoint]:
     """The target phase: the ordinary training loop at the matrix budget (same env steps as
     ``ddpg_her``), checkpointed and resumable like every run."""
-    spec = task_spec(task_id)
-    env, eval_env = envs
-    batch = learner.config.batch_size * budget.workers_equivalent
+    spec = task_spec(run.task_id)
     controller = CanonicalController(learner, spec)
-    return train_loop(env, eval_env, Composer(spec), controller, budget, seed, batch, on_epoch, checkpoint)
+    return train_loop(
+        run.env, run.eval_env, Composer(spec), controller, run.budget, run.seed, run.batch_size, run.on_epoch,
+        run.checkpoint,
+    )  # fmt: skip
 
 
 def pretraining_info(

@@ -16,14 +16,13 @@ i.e. polyak 0.95) instead of once per cycle. No checkpoints: an interrupted run 
 
 from __future__ import annotations
 
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from modbench.core.modules import Composer
-from modbench.core.registry import make_task, task_spec
-from modbench.learn.agents import Budget, EvalPoint, OnEpoch
+from modbench.core.registry import task_spec
+from modbench.learn.agents import Agent, Budget, EvalPoint, TargetRun
 from modbench.learn.training import eval_seed, evaluate
 
 
@@ -38,7 +37,7 @@ class _PredictController:
         return np.asarray(action, dtype=np.float32)
 
 
-class SB3DDPGHerAgent:
+class SB3DDPGHerAgent(Agent):
     def __init__(
         self, device: str = "cpu", tau: float = 0.05, noise_std: float = 0.2, hidden: int = 256
     ) -> None:
@@ -50,31 +49,25 @@ class SB3DDPGHerAgent:
     def settings(self) -> dict[str, Any]:
         return {"device": self.device, "tau": self.tau, "noise_std": self.noise_std, "hidden": self.hidden}
 
-    def run_info(self) -> dict[str, Any]:
-        return {}
+    def batch_size(self, budget: Budget) -> int:
+        return 256 * budget.workers_equivalent  # baselines HER's batch per worker
 
-    def train(
-        self,
-        task_id: str,
-        budget: Budget,
-        seed: int,
-        on_epoch: OnEpoch | None = None,
-        checkpoint: Path | None = None,
-    ) -> list[EvalPoint]:
+    def fit(self, run: TargetRun) -> list[EvalPoint]:
         import time
 
         from stable_baselines3 import DDPG, HerReplayBuffer
         from stable_baselines3.common.noise import NormalActionNoise
 
+        task_id, budget, seed, on_epoch = run.task_id, run.budget, run.seed, run.on_epoch
+        env, eval_env = run.env, run.eval_env
         spec = task_spec(task_id)
-        env, eval_env = make_task(task_id), make_task(task_id)
         horizon = spec.max_episode_steps
         episodes_per_cycle = budget.episodes_per_cycle
         model = DDPG(
             "MultiInputPolicy", env,
             replay_buffer_class=HerReplayBuffer,
             replay_buffer_kwargs={"n_sampled_goal": 4, "goal_selection_strategy": "future"},
-            learning_rate=1e-3, buffer_size=1_000_000, batch_size=256 * budget.workers_equivalent,
+            learning_rate=1e-3, buffer_size=1_000_000, batch_size=run.batch_size,
             tau=self.tau, gamma=1.0 - 1.0 / horizon,
             train_freq=(episodes_per_cycle, "episode"), gradient_steps=budget.updates_per_cycle,
             # SB3 trains once num_timesteps > learning_starts: this makes the first updates follow
@@ -109,6 +102,4 @@ class SB3DDPGHerAgent:
             record(epoch)
             if budget.stops_after(curve):
                 break
-        env.close()
-        eval_env.close()
         return curve

@@ -9,10 +9,15 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any, Protocol
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
 
 from modbench.core.errors import ModbenchError, UnknownNameError
 from modbench.core.validate import check_dataclass, check_device
+
+if TYPE_CHECKING:
+    import gymnasium
 
 
 @dataclass(frozen=True)
@@ -95,12 +100,47 @@ class EvalPoint:
 OnEpoch = Callable[[EvalPoint], None]
 
 
-class Agent(Protocol):
+@dataclass(frozen=True)
+class TargetRun:
+    """One training run on the target task, as ``Agent.fit`` receives it."""
+
+    task_id: str
+    budget: Budget
+    seed: int
+    env: gymnasium.Env
+    eval_env: gymnasium.Env
+    batch_size: int  # samples per update: the agent's batch size times the budget's workers_equivalent
+    on_epoch: OnEpoch | None
+    checkpoint: Path | None
+
+    def reward(self, achieved: np.ndarray, desired: np.ndarray) -> np.ndarray:
+        """The task's batched reward of ``achieved`` against ``desired`` goals."""
+        goal_env: Any = self.env.unwrapped
+        return np.asarray(goal_env.compute_reward(achieved, desired, None))
+
+
+class Agent:
     """Trains on one task from its own initialization and reports an ``EvalPoint`` per epoch.
 
-    With ``checkpoint`` (a folder), an agent that supports it saves its state there after every
-    epoch and resumes from a checkpoint it finds there.
+    ``train`` builds the target task's training and evaluation environments, closes them however
+    training ends, and hands them to ``fit`` (what each agent implements) with the batch size. With
+    ``checkpoint`` (a folder), an agent that supports it saves its state there after every epoch and
+    resumes from a checkpoint it finds there. ``info`` is what the last training decided on its own
+    (e.g. transfer sources), recorded with the run (``run_info``).
     """
+
+    info: dict[str, Any]
+
+    def settings(self) -> dict[str, Any]:
+        """The agent's resolved settings, recorded with every run."""
+        raise NotImplementedError
+
+    def run_info(self) -> dict[str, Any]:
+        return getattr(self, "info", {})
+
+    def batch_size(self, budget: Budget) -> int:
+        """Samples per update under ``budget``."""
+        raise NotImplementedError
 
     def train(
         self,
@@ -109,15 +149,22 @@ class Agent(Protocol):
         seed: int,
         on_epoch: OnEpoch | None = None,
         checkpoint: Path | None = None,
-    ) -> list[EvalPoint]: ...
+    ) -> list[EvalPoint]:
+        from modbench.core.registry import make_task
 
-    def settings(self) -> dict[str, Any]:
-        """The agent's resolved settings, recorded with every run."""
-        ...
+        env, eval_env = make_task(task_id), make_task(task_id)
+        try:
+            run = TargetRun(
+                task_id, budget, seed, env, eval_env, self.batch_size(budget), on_epoch, checkpoint
+            )
+            return self.fit(run)
+        finally:
+            env.close()
+            eval_env.close()
 
-    def run_info(self) -> dict[str, Any]:
-        """What the last ``train`` decided on its own (e.g. transfer sources), recorded with the run."""
-        ...
+    def fit(self, run: TargetRun) -> list[EvalPoint]:
+        """Train on ``run.task_id``: the curve, one point an epoch (epoch 0 before training)."""
+        raise NotImplementedError
 
 
 AgentFactory = Callable[..., Agent]

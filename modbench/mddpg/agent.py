@@ -40,12 +40,12 @@ from modbench.core.errors import ModbenchError
 from modbench.core.features import ACTION_DIM
 from modbench.core.modules import Composer, ModuleView
 from modbench.core.provenance import git_commit
-from modbench.core.registry import make_task, task_spec
+from modbench.core.registry import task_spec
 from modbench.core.spec import TaskSpec
 from modbench.core.validate import checked
-from modbench.learn.agents import Budget, EvalPoint, OnEpoch, register_agent
+from modbench.learn.agents import Budget, EvalPoint, TargetRun, register_agent
+from modbench.learn.base import LearnerAgent
 from modbench.learn.ddpg import (
-    DDPGConfig,
     DDPGLearner,
     average_tensors,
     distill_tensors,
@@ -110,7 +110,7 @@ class TransferChoice:
     skipped: tuple[str, ...] = ()  # parameters left random by a forced partial copy
 
 
-class MDDPGAgent:
+class MDDPGAgent(LearnerAgent):
     def __init__(
         self,
         device: str = "cpu",
@@ -146,7 +146,7 @@ class MDDPGAgent:
             )
         if soft_k < 1:
             raise ModbenchError("mddpg: soft_k must be >= 1")
-        self.device = device
+        super().__init__(device, **config)
         self.transfer = transfer
         self.sources = dict(sources or {})
         self.repo = repo
@@ -156,16 +156,14 @@ class MDDPGAgent:
         self.save_to = save_to
         self.decomposition = decomposition
         self.frozen = list(frozen or [])
-        self.config = DDPGConfig(**config)
         self.choices: list[TransferChoice] = []
         self.source_steps: dict[str, int] = {}  # repository id -> env steps it was trained with
 
-    def settings(self) -> dict[str, Any]:
+    def own_settings(self) -> dict[str, Any]:
         return {
-            "device": self.device, "transfer": self.transfer, "sources": self.sources,
-            "repo": self.repo, "force": self.force, "soft_k": self.soft_k,
-            "soft_method": self.soft_method, "save_to": self.save_to,
-            "decomposition": self.decomposition, "frozen": self.frozen, **asdict(self.config),
+            "transfer": self.transfer, "sources": self.sources, "repo": self.repo, "force": self.force,
+            "soft_k": self.soft_k, "soft_method": self.soft_method, "save_to": self.save_to,
+            "decomposition": self.decomposition, "frozen": self.frozen,
         }  # fmt: skip
 
     def run_info(self) -> dict[str, Any]:
@@ -269,15 +267,8 @@ class MDDPGAgent:
             return ()
         return tuple(load_learner_tensors(learner, average_tensors(loaded, weights), partial=partial))
 
-    def train(
-        self,
-        task_id: str,
-        budget: Budget,
-        seed: int,
-        on_epoch: OnEpoch | None = None,
-        checkpoint: Path | None = None,
-    ) -> list[EvalPoint]:
-        spec = decomposed(task_spec(task_id), self.decomposition)
+    def fit(self, run: TargetRun) -> list[EvalPoint]:
+        spec = decomposed(task_spec(run.task_id), self.decomposition)
         for setting, names in (
             ("frozen", self.frozen),
             ("force", self.force if isinstance(self.force, list) else []),
@@ -298,25 +289,19 @@ class MDDPGAgent:
                 max_length=spec.max_episode_steps,
                 reward_fn=view.compute_reward,
                 config=self.config,
-                seed=seed * 1000 + i,
+                seed=run.seed * 1000 + i,
                 device=self.device,
             )  # fmt: skip
             for i, view in enumerate(views)
         ]
         self._initialize(spec, views, learners)
         frozen = frozenset(spec.module_names.index(name) for name in self.frozen)
-        env, eval_env = make_task(task_id), make_task(task_id)
-        batch = self.config.batch_size * budget.workers_equivalent
-        try:
-            curve = train_loop(
-                env, eval_env, composer, ModularController(views, learners, frozen), budget, seed, batch,
-                on_epoch, checkpoint,
-            )  # fmt: skip
-        finally:
-            env.close()
-            eval_env.close()
+        curve = train_loop(
+            run.env, run.eval_env, composer, ModularController(views, learners, frozen), run.budget, run.seed,
+            run.batch_size, run.on_epoch, run.checkpoint,
+        )  # fmt: skip
         if self.save_to:
-            self._save(spec, views, learners, budget, seed, curve)
+            self._save(spec, views, learners, run.budget, run.seed, curve)
         return curve
 
     def _save(
