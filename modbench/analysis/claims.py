@@ -25,7 +25,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from modbench.analysis.results import TASK, MetricRow, ResultSet, ScenarioInfo, find_row
+from modbench.analysis.results import TASK, ResultSet, ScenarioInfo
+from modbench.analysis.rows import MetricRow, find_row
 from modbench.analysis.stats import MIN_SEEDS_FOR_CI
 
 HELD, NOT_HELD, NOT_MEASURED = "held", "not held", "not yet measured"

@@ -17,7 +17,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from modbench.analysis.results import MetricRow, ResultSet
+from modbench.analysis.results import ResultSet
+from modbench.analysis.rows import MetricRow
 from modbench.core.errors import ModbenchError
 
 GATED_METRICS = ("jumpstart", "auc", "asymptotic", "transfer_ratio", "forward_transfer")

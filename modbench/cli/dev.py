@@ -55,7 +55,7 @@ def cmd_perf_adapters(args: argparse.Namespace) -> int:
 def cmd_perf_learner(args: argparse.Namespace) -> int:
     import torch
 
-    from modbench.dev.perf import learner_report
+    from modbench.dev.learner_perf import learner_report
 
     torch.set_num_threads(args.threads)
     print(f"torch threads: {args.threads}; timings side by side, alternating chunks", flush=True)

@@ -28,7 +28,8 @@ def cmd_report(args: argparse.Namespace) -> int:
 
 def cmd_regress(args: argparse.Namespace) -> int:
     from modbench.analysis.regress import compare, read_reference, reference_document
-    from modbench.analysis.results import load_result_set, metric_rows
+    from modbench.analysis.results import load_result_set
+    from modbench.analysis.rows import metric_rows
     from modbench.core.files import write_json
     from modbench.experiments.matrix import load_matrix
 

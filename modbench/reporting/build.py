@@ -35,15 +35,17 @@ from modbench.analysis.results import (
     ASYMPTOTE_LAST,
     TASK,
     TWIN_SUFFIX,
-    Aggregate,
     ArmCurves,
-    MetricRow,
     ResultSet,
     ScenarioInfo,
+    load_result_set,
+)
+from modbench.analysis.rows import (
+    Aggregate,
+    MetricRow,
     aggregates,
     find_row,
     handover_rows,
-    load_result_set,
     metric_rows,
     pair_suffix,
 )

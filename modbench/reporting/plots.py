@@ -9,7 +9,8 @@ from typing import Any
 import numpy as np
 
 from modbench.analysis.metrics import THRESHOLD
-from modbench.analysis.results import Aggregate, ResultSet, curve_band
+from modbench.analysis.results import ResultSet
+from modbench.analysis.rows import Aggregate, curve_band
 from modbench.analysis.stats import interval_label
 
 REFERENCE_STYLE = {"linestyle": "--"}

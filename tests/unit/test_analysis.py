@@ -15,7 +15,8 @@ import pytest
 
 from modbench.analysis import floor as floor_module
 from modbench.analysis.regress import compare, gated_rows
-from modbench.analysis.results import find_row, load_result_set, metric_rows
+from modbench.analysis.results import load_result_set
+from modbench.analysis.rows import find_row, metric_rows
 from modbench.core.files import write_json
 from modbench.experiments.store import MATRIX_FILE, write_finished_run
 
@@ -213,7 +214,7 @@ def test_report_shows_floor_twins_and_interval_kinds(tmp_path, monkeypatch):
 
 
 def test_handover_rows_read_the_handover_rate_and_side_of_each_module(tmp_path):
-    from modbench.analysis.results import handover_rows
+    from modbench.analysis.rows import handover_rows
 
     runs = []
     for seed, (handed, behind) in enumerate([([1.0, 0.8, 0.9, 1.0], [0.1, 0.4, 0.5, 0.6]),

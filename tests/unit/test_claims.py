@@ -16,7 +16,8 @@ from modbench.analysis.claims import (
     OVERLAP,
     thesis_claims,
 )
-from modbench.analysis.results import ArmCurves, MetricRow, ResultSet, ScenarioInfo
+from modbench.analysis.results import ArmCurves, ResultSet, ScenarioInfo
+from modbench.analysis.rows import MetricRow
 from modbench.experiments.scenarios import ThesisRole
 
 ARMS = (("mddpg-from-reach", "mddpg"), ("ddpg_her-scratch", "ddpg_her"))

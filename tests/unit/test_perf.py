@@ -5,11 +5,11 @@ import types
 
 import pytest
 
-from modbench.dev import perf
+from modbench.dev import learner_perf
 
 
 def test_the_update_floor_counts_every_matrix_product_of_the_update():
-    gemms = perf.update_gemms(obs_dim=2, goal_dim=1, action_dim=1, hidden=(4,), batch=8)
+    gemms = learner_perf.update_gemms(obs_dim=2, goal_dim=1, action_dim=1, hidden=(4,), batch=8)
     # actor 3 -> 4 -> 1, critic 4 -> 4 -> 1; five forward passes, the critic loss' backward (weight
     # gradients, the input gradient of the second layer), the actor loss' (the critic's input
     # gradients, the actor's weight gradients and the input gradient of its second layer)
@@ -19,16 +19,16 @@ def test_the_update_floor_counts_every_matrix_product_of_the_update():
         (4, 8, 4), (1, 8, 4), (8, 1, 4),
         (8, 4, 4), (8, 1, 4), (4, 8, 3), (1, 8, 4), (8, 1, 4),
     ]  # fmt: skip
-    assert perf.gemm_flops([(8, 3, 4), (1, 8, 4)]) == 2 * (96 + 32)
+    assert learner_perf.gemm_flops([(8, 3, 4), (1, 8, 4)]) == 2 * (96 + 32)
     # the thesis networks at batch 256: about 0.71 GFLOP an update
-    assert perf.gemm_flops(perf.update_gemms(25, 3, 4, (256, 256, 256), 256)) == pytest.approx(
-        0.706e9, rel=1e-3
-    )
+    assert learner_perf.gemm_flops(
+        learner_perf.update_gemms(25, 3, 4, (256, 256, 256), 256)
+    ) == pytest.approx(0.706e9, rel=1e-3)
 
 
 def test_the_phase_clock_credits_nested_time_to_the_inner_phase_and_opaque_phases_whole(monkeypatch):
     now = [0.0]
-    monkeypatch.setattr(perf.time, "perf_counter", lambda: now[0])
+    monkeypatch.setattr(learner_perf.time, "perf_counter", lambda: now[0])
     owner = types.SimpleNamespace()
 
     def tick(seconds):
@@ -37,7 +37,7 @@ def test_the_phase_clock_credits_nested_time_to_the_inner_phase_and_opaque_phase
     owner.physics = lambda: tick(1.0)
     owner.step = lambda: (tick(0.5), owner.physics(), tick(0.25))
     owner.evaluate = lambda: (owner.step(), tick(2.0))
-    with perf.PhaseClock() as clock:
+    with learner_perf.PhaseClock() as clock:
         clock.wrap(owner, "physics", "physics")
         clock.wrap(owner, "step", "step")
         clock.wrap(owner, "evaluate", "evaluation", opaque=True)

@@ -5,7 +5,7 @@ from __future__ import annotations
 import pytest
 
 from modbench.analysis.regress import compare, gated_rows, tolerance
-from modbench.analysis.results import MetricRow
+from modbench.analysis.rows import MetricRow
 
 
 def row(metric: str, value: float, low: float, high: float, quantity: str = "reach_object") -> MetricRow:

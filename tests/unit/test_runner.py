@@ -173,7 +173,7 @@ def test_one_run_ends_in_the_same_state_on_the_local_and_ray_backends(tmp_path):
 
     import ray
 
-    from modbench.experiments.runner import _execute_on_ray, execute
+    from modbench.experiments.workers import execute, execute_on_ray
 
     path = _write(
         tmp_path,
@@ -184,7 +184,7 @@ def test_one_run_ends_in_the_same_state_on_the_local_and_ray_backends(tmp_path):
     local = execute(spec, tmp_path / "local")
     ray.init(num_cpus=1, include_dashboard=False, log_to_driver=False)
     try:
-        remote = ray.get(ray.remote(num_cpus=1)(_execute_on_ray).remote(spec, tmp_path / "ray"))
+        remote = ray.get(ray.remote(num_cpus=1)(execute_on_ray).remote(spec, tmp_path / "ray"))
     finally:
         ray.shutdown()
     assert "error" not in local and "error" not in remote, (local.get("error"), remote.get("error"))

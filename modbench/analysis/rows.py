@@ -1,0 +1,373 @@
+"""Metric tables of a result set (``modbench.analysis.results``): every arm's metrics, every arm against
+its scenario's reference arm (DDPG+HER from scratch), against its untransferred twin and in the
+pairs a scenario declares, each with the interval ``modbench.analysis.stats`` gives for its number
+of seeds (range below 5, 95% bootstrap CI from 5, none from 1); the hand-over rows; and
+``aggregates``, the IQM and probability of improvement across scenarios. The report and the
+regression gate both read these.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import asdict, dataclass
+from typing import Any
+
+import numpy as np
+
+from modbench.analysis import metrics
+from modbench.analysis.results import (
+    ASYMPTOTE_LAST,
+    JUMPSTART_FIRST,
+    PAIR_SUFFIX,
+    SINGLE_CURVE,
+    TASK,
+    TWIN_SUFFIX,
+    ArmCurves,
+    ResultSet,
+)
+from modbench.analysis.stats import (
+    MIN_SEEDS_FOR_CI,
+    NAN,
+    Interval,
+    interval_label,
+    seed_interval,
+    two_sample_interval,
+)
+
+# --- metric tables ---------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class MetricRow:
+    """One metric of one quantity of one arm, with its interval over seeds (``interval_label`` says
+    which kind: ``modbench.analysis.stats``).
+
+    ``n_reference``: the runs of the arm compared with (comparison rows) or of the scenario's
+    DDPG+HER reference (the arm's own rows; 0 for the reference arm itself and where there is none).
+    ``against``: the arm a comparison row compares with: the scenario's DDPG+HER arm (metrics
+    ``jumpstart``, ...) or the arm's untransferred twin (``jumpstart_vs_twin``, ...); "" otherwise.
+    ``n_censored``: time-to-threshold rows: the runs that never reached the threshold.
+    """
+
+    scenario: str
+    arm: str
+    quantity: str  # "task" or a module name
+    metric: str
+    value: float
+    low: float
+    high: float
+    n_runs: int
+    n_reference: int
+    note: str = ""
+    interval_label: str = ""
+    against: str = ""
+    n_censored: int = 0
+
+    def record(self) -> dict[str, Any]:
+        return {
+            k: (None if isinstance(v, float) and not np.isfinite(v) else v) for k, v in asdict(self).items()
+        }
+
+
+def metric_rows(
+    results: ResultSet, threshold: float = metrics.THRESHOLD, floors: dict[str, float] | None = None
+) -> list[MetricRow]:
+    """Every metric for every arm and quantity (task and modules) of every scenario, and every
+    comparison of an arm with its scenario's DDPG+HER arm and with its twin. ``floors``: task id ->
+    trivial floor (``modbench.analysis.floor``): adds the target's task success above the floor."""
+    out = []
+    for scenario in results.scenarios:
+        reference = results.arm(scenario.name, scenario.reference) if scenario.reference else None
+        floor = (floors or {}).get(scenario.target)
+        for arm_name, _ in scenario.arms:
+            arm = results.arm(scenario.name, arm_name)
+            if arm is None:
+                continue
+            base = reference if reference is not None and reference.arm != arm.arm else None
+            twin_name = scenario.twins.get(arm_name)
+            twin = results.arm(scenario.name, twin_name) if twin_name and twin_name != arm_name else None
+            for quantity in (TASK, *arm.modules):
+                comparable = base is not None and _has(base, quantity)
+                n_ref = len(base.seeds) if base is not None and comparable else 0
+                out += _arm_rows(arm, quantity, threshold, floor if quantity == TASK else None, n_ref)
+                if base is not None and comparable:
+                    out += _comparison_rows(arm, base, quantity, threshold, "")
+                if twin is not None and _has(twin, quantity):
+                    out += _comparison_rows(arm, twin, quantity, threshold, TWIN_SUFFIX)
+                for against in (b for a, b in scenario.compare if a == arm_name):
+                    other = results.arm(scenario.name, against)
+                    if other is not None and _has(other, quantity):
+                        out += _comparison_rows(arm, other, quantity, threshold, pair_suffix(against))
+    return out
+
+
+def pair_suffix(against: str) -> str:
+    """The suffix of the comparisons of a declared pair (scenario key ``compare``): ``_vs:ARM``."""
+    return f"{PAIR_SUFFIX}{against}"
+
+
+def _has(arm: ArmCurves, quantity: str) -> bool:
+    return quantity == TASK or quantity in arm.modules
+
+
+def _ttt(arm: ArmCurves, quantity: str, x: np.ndarray, threshold: float, window: int) -> np.ndarray:
+    """``(n_runs,)`` time to threshold of each run on its own evaluations (``ArmCurves.measured``)."""
+    reached = arm.reached_at_end(quantity, threshold)
+    return metrics.time_to_threshold(arm.measured(quantity), x, threshold, window, reached)
+
+
+def _arm_rows(
+    arm: ArmCurves, quantity: str, threshold: float, floor: float | None, n_ref: int
+) -> list[MetricRow]:
+    curves, n = arm.quantity(quantity), len(arm.seeds)
+    auc = metrics.area_under_curve(curves, arm.env_steps)
+    asymptote = metrics.asymptotic_performance(curves, min(ASYMPTOTE_LAST, max(1, curves.shape[1] - 1)))
+
+    def row(metric: str, stats: Interval, note: str = "", label: str = "", censored: int = 0) -> MetricRow:
+        label = label or interval_label(n)
+        return MetricRow(arm.scenario, arm.arm, quantity, metric, *stats, n, n_ref, note, label, "", censored)
+
+    rows = [row("asymptotic", seed_interval(asymptote)), row("auc", seed_interval(auc))]
+    if floor is not None:
+        note = f"above the floor {floor:.3f}: (success - floor) / (1 - floor)"
+        for metric, values in (("asymptotic_above_floor", asymptote), ("auc_above_floor", auc)):
+            rows.append(row(metric, seed_interval(metrics.floor_adjusted(values, floor)), note))
+    horizon_epochs, horizon_steps = float(arm.epochs[-1]), float(arm.env_steps[-1])
+    ttt_epochs = _ttt(arm, quantity, arm.epochs, threshold, metrics.TTT_WINDOW)
+    ttt_steps = _ttt(arm, quantity, arm.env_steps, threshold, metrics.TTT_WINDOW)
+    first_crossing = _ttt(arm, quantity, arm.epochs, threshold, 1)
+    for metric, ttt, horizon, unit in (
+        ("ttt_epochs", ttt_epochs, horizon_epochs, "epochs"),
+        ("ttt_env_steps", ttt_steps, horizon_steps, "env steps"),
+        ("ttt_epochs_first_crossing", first_crossing, horizon_epochs, "epochs"),
+    ):
+        censored = metrics.censored_count(ttt)
+        note = f"{censored} of {ttt.size} censored (counted as {horizon:,g} {unit})" if censored else ""
+        stats = seed_interval(np.minimum(ttt, horizon))
+        rows.append(row(metric, (metrics.restricted_mean_ttt(ttt, horizon), *stats[1:]), note, "", censored))
+    median = metrics.kaplan_meier_median(ttt_epochs, horizon_epochs)
+    censored = metrics.censored_count(ttt_epochs)
+    rows.append(
+        row(
+            "ttt_km_median_epochs", (median, NAN, NAN),
+            f"fewer than half of the runs reached {threshold:.0%} ({censored} of {n} censored)"
+            if not np.isfinite(median) else f"{censored} of {n} censored" if censored else "",
+            SINGLE_CURVE, censored,
+        )
+    )  # fmt: skip
+    crossing = metrics.seed_mean_crossing(curves, arm.epochs, threshold)
+    rows.append(
+        row(
+            "ttt_seed_mean_epochs", (crossing, NAN, NAN) if np.isfinite(crossing) else (NAN, NAN, NAN),
+            "" if np.isfinite(crossing) else
+            f"the mean curve over seeds never reached {threshold:.0%} within {horizon_epochs:g} epochs",
+            SINGLE_CURVE,
+        )
+    )  # fmt: skip
+    return rows
+
+
+def _comparison_rows(
+    arm: ArmCurves, base: ArmCurves, quantity: str, threshold: float, suffix: str
+) -> list[MetricRow]:
+    """``COMPARISONS`` of ``arm`` against ``base`` (the DDPG+HER reference, or with ``suffix`` the twin)."""
+    curves, base_curves = arm.quantity(quantity), base.quantity(quantity)
+    n, n_ref = len(arm.seeds), len(base.seeds)
+    label = interval_label(n, n_ref)
+
+    def row(metric: str, stats: Interval, note: str = "") -> MetricRow:
+        return MetricRow(
+            arm.scenario, arm.arm, quantity, f"{metric}{suffix}", *stats, n, n_ref, note, label, base.arm
+        )
+
+    auc = metrics.area_under_curve(curves, arm.env_steps)
+    base_auc = metrics.area_under_curve(base_curves, base.env_steps)
+    first = metrics.initial_performance(curves, JUMPSTART_FIRST)
+    base_first = metrics.initial_performance(base_curves, JUMPSTART_FIRST)
+    rows = [row("jumpstart", two_sample_interval(first, base_first, _mean_difference))]
+    ratio_note = "" if base_auc.mean() > 0 else f"undefined: the area of {base.arm} is 0"
+    rows.append(row("transfer_ratio", two_sample_interval(auc, base_auc, metrics.transfer_ratio), ratio_note))
+    ft_note = "" if base_auc.mean() < 1 else f"undefined: the area of {base.arm} is 1"
+    rows.append(
+        row(
+            "forward_transfer",
+            two_sample_interval(auc, base_auc, lambda a, b: metrics.forward_transfer(a, b).mean()),
+            ft_note,
+        )
+    )
+    horizon_epochs, base_horizon = float(arm.epochs[-1]), float(base.epochs[-1])  # arms may have own caps
+    ttt = _ttt(arm, quantity, arm.epochs, threshold, metrics.TTT_WINDOW)
+    base_ttt = _ttt(base, quantity, base.epochs, threshold, metrics.TTT_WINDOW)
+    reduction = metrics.ttt_reduction(ttt, base_ttt, horizon_epochs, base_horizon)
+
+    def reduction_value(a: np.ndarray, b: np.ndarray) -> float:
+        return metrics.ttt_reduction(a, b, horizon_epochs, base_horizon).value
+
+    stats = two_sample_interval(ttt, base_ttt, reduction_value)
+    note = {
+        "exact": "",
+        "lower bound": f"a lower bound: {base.arm} never reached {threshold:.0%} in some runs",
+        "upper bound": f"an upper bound: this arm never reached {threshold:.0%} in some runs",
+        "undefined": f"undefined: some runs of both arms never reached {threshold:.0%} "
+        f"within {horizon_epochs:.0f} epochs",
+    }[reduction.kind]
+    rows.append(row("ttt_reduction", (reduction.value, stats[1], stats[2]), note))
+    return rows
+
+
+def _mean_difference(a: np.ndarray, b: np.ndarray) -> float:
+    return float(np.mean(a) - np.mean(b))
+
+
+@dataclass(frozen=True)
+class HandoverRow:
+    """How one module of one arm handed control on: at epoch 0 and over the last evaluations, the
+    fraction of test episodes it handed over in, and in which it did so from behind the object;
+    each ``(mean, low, high)`` over seeds with the interval ``interval_label``."""
+
+    scenario: str
+    arm: str
+    module: str
+    handover_first: Interval
+    handover_last: Interval
+    behind_first: Interval
+    behind_last: Interval
+    n_runs: int
+    interval_label: str
+
+
+def handover_rows(results: ResultSet) -> list[HandoverRow]:
+    """One ``HandoverRow`` per arm and module that records its hand-over side (``behind/<module>``)."""
+    out = []
+    for (scenario, arm_name), arm in sorted(results.arms.items()):
+        last = min(ASYMPTOTE_LAST, max(1, arm.success.shape[1] - 1))
+        for module, behind in arm.behind.items():
+            handover = arm.modules[module]
+            out.append(
+                HandoverRow(
+                    scenario,
+                    arm_name,
+                    module,
+                    seed_interval(metrics.initial_performance(handover)),
+                    seed_interval(metrics.asymptotic_performance(handover, last)),
+                    seed_interval(metrics.initial_performance(behind)),
+                    seed_interval(metrics.asymptotic_performance(behind, last)),
+                    len(arm.seeds),
+                    interval_label(len(arm.seeds)),
+                )  # fmt: skip
+            )
+    return out
+
+
+def find_row(rows: list[MetricRow], scenario: str, arm: str, quantity: str, metric: str) -> MetricRow | None:
+    return next(
+        (r for r in rows if (r.scenario, r.arm, r.quantity, r.metric) == (scenario, arm, quantity, metric)),
+        None,
+    )
+
+
+# --- aggregates across scenarios (rliable) ---------------------------------------------------------
+
+SCORES: dict[str, Callable[[ArmCurves], np.ndarray]] = {
+    "task success AUC": lambda a: metrics.area_under_curve(a.success, a.env_steps),
+    "module success AUC (mean over modules)": lambda a: (
+        np.mean([metrics.area_under_curve(c, a.env_steps) for c in a.modules.values()], axis=0)
+        if a.modules
+        else metrics.area_under_curve(a.success, a.env_steps)
+    ),
+}
+
+
+@dataclass(frozen=True)
+class Aggregate:
+    """IQM and probability of improvement of one arm across scenarios; intervals of the kind
+    their labels say (``modbench.analysis.stats``; NaN bounds from 1 seed)."""
+
+    arm: str
+    score: str
+    scenarios: tuple[str, ...]
+    iqm: tuple[float, float, float]  # point, low, high
+    improvement: tuple[float, float, float] | None  # P(arm > reference), None for a reference arm
+    iqm_label: str = ""
+    improvement_label: str = ""
+
+
+def aggregates(results: ResultSet, reps: int = 2000, seed: int = 0) -> list[Aggregate]:
+    """IQM and probability of improvement over the reference, per arm name, across the scenarios
+    where the arm has runs, with intervals by the seed count (``_interval``: rliable's
+    stratified-bootstrap 95% interval from 5 runs per scenario, its range from 2-4, none from 1).
+    The probability of improvement is given when every one of those scenarios has a reference arm
+    with runs."""
+    out = []
+    arm_names = list(dict.fromkeys(arm for s in results.scenarios for arm, _ in s.arms))
+    for score_name, score in SCORES.items():
+        for arm_name in arm_names:
+            scenarios, arm_scores, reference_scores = [], [], []
+            for s in results.scenarios:
+                arm = results.arm(s.name, arm_name)
+                if arm is None:
+                    continue
+                scenarios.append(s.name)
+                arm_scores.append(score(arm))
+                reference = results.arm(s.name, s.reference) if s.reference else None
+                if reference is not None and reference is not arm:
+                    reference_scores.append(score(reference))
+            if not scenarios:
+                continue
+            x = _score_matrix(arm_scores)
+            iqm = _interval([x], lambda a: metrics.iqm(a), reps, seed)
+            improvement, improvement_label = None, ""
+            if len(reference_scores) == len(scenarios):
+                y = _score_matrix(reference_scores)
+                improvement = _interval([x, y], metrics.probability_of_improvement, reps, seed)
+                improvement_label = interval_label(x.shape[0], y.shape[0])
+            out.append(
+                Aggregate(
+                    arm_name, score_name, tuple(scenarios), iqm, improvement,
+                    interval_label(x.shape[0]), improvement_label,
+                )
+            )  # fmt: skip
+    return out
+
+
+def _score_matrix(per_scenario: list[np.ndarray]) -> np.ndarray:
+    """``(n_runs, n_scenarios)`` from one ``(n_runs_i,)`` array per scenario (cut to the fewest runs)."""
+    n = min(len(a) for a in per_scenario)
+    return np.stack([a[:n] for a in per_scenario], axis=1)
+
+
+def _interval(scores: list[np.ndarray], statistic: Callable[..., float], reps: int, seed: int) -> Interval:
+    """``statistic(*scores)`` (each ``(n_runs, n_scenarios)``; increasing in the first, decreasing in
+    the others) and its interval by the seed count of ``modbench.analysis.stats``: none from 1 run per
+    scenario; from 2-4 the range of the stratified bootstrap, i.e. the statistic at its extreme
+    resamples (every scenario's worst run of the arm against the best of the reference, and the
+    reverse); from 5 rliable's stratified-bootstrap 95% interval."""
+    from rliable import library
+
+    fewest = min(s.shape[0] for s in scores)
+    if fewest < MIN_SEEDS_FOR_CI:
+        point = float(statistic(*scores))
+        if fewest == 1:
+            return point, NAN, NAN
+
+        def extreme(first: Callable[..., np.ndarray], rest: Callable[..., np.ndarray]) -> float:
+            picks = [first, *[rest] * (len(scores) - 1)]
+            at = [np.broadcast_to(pick(s, axis=0), s.shape) for pick, s in zip(picks, scores, strict=True)]
+            return float(statistic(*at))
+
+        return point, extreme(np.min, np.max), extreme(np.max, np.min)
+
+    point, interval = library.get_interval_estimates(
+        {"x": scores if len(scores) > 1 else scores[0]},
+        lambda *a: np.array([statistic(*a)]),
+        reps=reps,
+        random_state=np.random.RandomState(seed),
+    )
+    return float(point["x"][0]), float(interval["x"][0][0]), float(interval["x"][1][0])
+
+
+def curve_band(curves: np.ndarray, seed: int = 0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Mean and band at each evaluation, of the kind ``interval_label(n_runs)`` names (range from
+    2-4 seeds, 95% bootstrap CI from 5, NaN from 1); ``(n_runs, n_points)`` -> three ``(n_points,)``."""
+    stats = np.array([seed_interval(curves[:, j], seed=seed) for j in range(curves.shape[1])])
+    return stats[:, 0], stats[:, 1], stats[:, 2]
