@@ -7,6 +7,7 @@ The module graph is still followed during rollouts, only to report per-module su
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -15,9 +16,8 @@ from modbench.core.decompose import DEFAULT, decomposed
 from modbench.core.episodes import Episode
 from modbench.core.modules import Composer
 from modbench.core.registry import task_spec
-from modbench.core.validate import checked
 from modbench.learn.agents import EvalPoint, TargetRun
-from modbench.learn.base import LearnerAgent
+from modbench.learn.base import AgentSettings, LearnerAgent
 from modbench.learn.ddpg import DDPGLearner
 from modbench.learn.replay import Segment
 from modbench.learn.training import train_loop
@@ -39,16 +39,19 @@ class MonolithicController:
         return [(0, segment)]
 
 
-class DDPGHerAgent(LearnerAgent):
-    def __init__(self, device: str = "cpu", decomposition: str = DEFAULT, **config: Any) -> None:
-        super().__init__(device, **config)
-        self.decomposition = checked(decomposition, str, "ddpg_her: decomposition")
+@dataclass(frozen=True)
+class DDPGHerSettings(AgentSettings):
+    decomposition: str = DEFAULT  # whose modules the per-module success follows
 
-    def own_settings(self) -> dict[str, Any]:
-        return {"decomposition": self.decomposition}
+
+class DDPGHerAgent(LearnerAgent):
+    """Monolithic DDPG+HER from scratch: the thesis' baseline."""
+
+    name, Settings = "ddpg_her", DDPGHerSettings
+    own: DDPGHerSettings
 
     def fit(self, run: TargetRun) -> list[EvalPoint]:
-        spec = decomposed(task_spec(run.task_id), self.decomposition)
+        spec = decomposed(task_spec(run.task_id), self.own.decomposition)
         obs_space: Any = run.env.observation_space
         learner = DDPGLearner(
             obs_dim=obs_space["observation"].shape[0],

@@ -14,11 +14,11 @@ features are zero, the weights reading them untrained).
 from __future__ import annotations
 
 import time
-from typing import Any
+from dataclasses import dataclass
 
 from modbench.baselines.pretraining import (
     CanonicalController,
-    Pretraining,
+    PretrainingSettings,
     canonical_learner,
     explore_rng,
     open_sources,
@@ -33,32 +33,29 @@ from modbench.learn.base import LearnerAgent
 from modbench.learn.ddpg import learner_tensors, load_learner_tensors
 
 
-class FinetuneAgent(LearnerAgent):
-    def __init__(
-        self,
-        sources: list[str] | str | None = None,
-        pretrain_epochs: int = 1,
-        pretrain_cycles: int | None = None,
-        device: str = "cpu",
-        **config: Any,
-    ) -> None:
-        self.pretraining = Pretraining.parse("finetune", sources, pretrain_epochs, pretrain_cycles)
+@dataclass(frozen=True)
+class FinetuneSettings(PretrainingSettings):
+    def check(self, agent: str) -> None:
+        super().check(agent)
         if len(self.pretraining.sources) != 1:
             raise ModbenchError(
-                "finetune: copies one source network; name one source task, got "
+                f"{agent}: copies one source network; name one source task, got "
                 f"{list(self.pretraining.sources)}"
             )
-        super().__init__(device, **config)
 
-    def own_settings(self) -> dict[str, Any]:
-        return self.pretraining.settings()
+
+class FinetuneAgent(LearnerAgent):
+    """One network pre-trained on a source task, then fine-tuned on the target."""
+
+    name, Settings = "finetune", FinetuneSettings
+    own: FinetuneSettings
 
     def fit(self, run: TargetRun) -> list[EvalPoint]:
         started = time.perf_counter()
         budget, seed = run.budget, run.seed
-        (source,) = open_sources(self.pretraining, run.task_id, seed)
+        (source,) = open_sources(self.own.pretraining, run.task_id, seed)
         try:
-            cycles = self.pretraining.cycles_per_source("finetune", budget)
+            cycles = self.own.pretraining.cycles_per_source("finetune", budget)
             learner = canonical_learner(
                 source.spec, source.reward_fn, self.config, seed * 1000 + 100, self.device,
                 transitions=cycles * budget.episodes_per_cycle * source.spec.max_episode_steps,
@@ -72,7 +69,7 @@ class FinetuneAgent(LearnerAgent):
             tensors = learner_tensors(learner)
             self.info = {
                 "pretraining": pretraining_info(
-                    self.pretraining, budget, [source], updates, started, success
+                    self.own.pretraining, budget, [source], updates, started, success
                 ),
                 "copied": "actor, critic and normalizers of the source network",
             }

@@ -22,8 +22,10 @@ The pre-training budget is split equally among the sources (``modbench.baselines
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from collections.abc import Iterable
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -32,7 +34,7 @@ from torch import nn
 
 from modbench.baselines.pretraining import (
     CanonicalController,
-    Pretraining,
+    PretrainingSettings,
     canonical_learner,
     explore_rng,
     open_sources,
@@ -121,54 +123,73 @@ def learner_parameters(learner: DDPGLearner) -> list[torch.Tensor]:
 # --- the agents ---------------------------------------------------------------------------------
 
 
-class _MetaInitAgent(LearnerAgent):
-    name = ""
-    method = ""
+@dataclass(frozen=True)
+class MetaSettings(PretrainingSettings):
+    """The settings of a meta-initialization: pre-training, inner cycles and the meta step."""
 
-    def __init__(
-        self,
-        sources: list[str] | str | None,
-        pretrain_epochs: int,
-        pretrain_cycles: int | None,
-        inner_cycles: int,
-        meta_lr: float,
-        meta_optimizer: str,
-        device: str,
-        config: dict[str, Any],
-    ) -> None:
-        self.pretraining = Pretraining.parse(self.name, sources, pretrain_epochs, pretrain_cycles)
-        if not isinstance(inner_cycles, int) or inner_cycles < 1:
-            raise ModbenchError(f"{self.name}: inner_cycles must be an integer >= 1, got {inner_cycles!r}")
-        if not isinstance(meta_lr, int | float) or meta_lr <= 0:
-            raise ModbenchError(f"{self.name}: the meta step size must be > 0, got {meta_lr!r}")
-        if meta_optimizer not in META_OPTIMIZERS:
-            raise ModbenchError(
-                f"{self.name}: unknown meta_optimizer {meta_optimizer!r}; "
-                f"choose one of {', '.join(META_OPTIMIZERS)}"
-            )
-        self.inner_cycles = inner_cycles
-        self.meta_lr = float(meta_lr)
-        self.meta_optimizer = meta_optimizer
-        super().__init__(device, **config)
+    inner_cycles: int = 1  # cycles of ordinary training per source in each meta-iteration
 
-    def _meta_settings(self) -> dict[str, Any]:
+    @property
+    def meta_lr(self) -> float:
         raise NotImplementedError
 
-    def own_settings(self) -> dict[str, Any]:
-        return {**self.pretraining.settings(), "inner_cycles": self.inner_cycles, **self._meta_settings()}
+    @property
+    def meta_optimizer(self) -> str:
+        raise NotImplementedError
+
+    def meta_step_settings(self) -> dict[str, Any]:
+        """The settings of the meta step alone (the subclass's own fields)."""
+        common = {f.name for f in dataclasses.fields(MetaSettings)}
+        return {k: v for k, v in self.record().items() if k not in common}
+
+    def check(self, agent: str) -> None:
+        super().check(agent)
+        if self.inner_cycles < 1:
+            raise ModbenchError(f"{agent}: inner_cycles must be an integer >= 1, got {self.inner_cycles!r}")
+        if self.meta_lr <= 0:
+            raise ModbenchError(f"{agent}: the meta step size must be > 0, got {self.meta_lr!r}")
+        if self.meta_optimizer not in META_OPTIMIZERS:
+            raise ModbenchError(
+                f"{agent}: unknown meta_optimizer {self.meta_optimizer!r}; "
+                f"choose one of {', '.join(META_OPTIMIZERS)}"
+            )
+
+
+@dataclass(frozen=True)
+class ReptileSettings(MetaSettings):
+    meta_step: float = 0.5  # theta <- theta + meta_step * mean(phi - theta), plain SGD
+
+    @property
+    def meta_lr(self) -> float:
+        return self.meta_step
+
+    @property
+    def meta_optimizer(self) -> str:
+        return "sgd"
+
+
+@dataclass(frozen=True)
+class FOMAMLSettings(MetaSettings):
+    meta_lr: float = 1e-3  # the step of the meta optimizer
+    meta_optimizer: str = "adam"  # sgd | adam (META_OPTIMIZERS)
+
+
+class _MetaInitAgent(LearnerAgent):
+    own: MetaSettings
+    method = ""
 
     def meta_train(self, task_id: str, budget: Budget, seed: int, batch: int) -> dict[str, np.ndarray]:
         """The meta-initialization (actor, critic, normalizer statistics) over the sources, with
         updates on ``batch`` samples."""
         started = time.perf_counter()
-        sources = open_sources(self.pretraining, task_id, seed)
+        sources = open_sources(self.own.pretraining, task_id, seed)
         try:
-            cycles = self.pretraining.cycles_per_source(self.name, budget)
-            iterations = cycles // self.inner_cycles
+            cycles = self.own.pretraining.cycles_per_source(self.name, budget)
+            iterations = cycles // self.own.inner_cycles
             if iterations < 1:
                 raise ModbenchError(
                     f"{self.name}: {cycles} pre-training cycle(s) per source is less than inner_cycles "
-                    f"= {self.inner_cycles}; raise pretrain_epochs or lower inner_cycles"
+                    f"= {self.own.inner_cycles}; raise pretrain_epochs or lower inner_cycles"
                 )
             learners = [
                 canonical_learner(
@@ -178,7 +199,7 @@ class _MetaInitAgent(LearnerAgent):
                     seed * 1000 + 100 + i,
                     self.device,
                     transitions=iterations
-                    * self.inner_cycles
+                    * self.own.inner_cycles
                     * budget.episodes_per_cycle
                     * s.spec.max_episode_steps,
                 )  # fmt: skip
@@ -193,9 +214,9 @@ class _MetaInitAgent(LearnerAgent):
             )
             meta = MetaParameters(init)
             optimizer = (
-                torch.optim.SGD(meta.parameters(), lr=self.meta_lr)
-                if self.meta_optimizer == "sgd"
-                else torch.optim.Adam(meta.parameters(), lr=self.meta_lr)
+                torch.optim.SGD(meta.parameters(), lr=self.own.meta_lr)
+                if self.own.meta_optimizer == "sgd"
+                else torch.optim.Adam(meta.parameters(), lr=self.own.meta_lr)
             )
             rng = explore_rng(seed)
             updates = 0
@@ -203,7 +224,7 @@ class _MetaInitAgent(LearnerAgent):
                 per_task = []
                 for source, learner, controller in zip(sources, learners, controllers, strict=True):
                     meta.load_into(learner)
-                    for _ in range(self.inner_cycles):
+                    for _ in range(self.own.inner_cycles):
                         updates += train_cycle(source, learner, controller, rng, budget, batch)
                     per_task.append(self._meta_gradient(meta, learner, batch))
                 apply_meta_gradient(meta.parameters(), mean_gradients(per_task), optimizer)
@@ -214,7 +235,7 @@ class _MetaInitAgent(LearnerAgent):
             }
             self.info = {
                 "pretraining": pretraining_info(
-                    self.pretraining,
+                    self.own.pretraining,
                     budget,
                     sources,
                     updates,
@@ -222,8 +243,8 @@ class _MetaInitAgent(LearnerAgent):
                     success,
                     method=self.method,
                     meta_iterations=iterations,
-                    inner_cycles=self.inner_cycles,
-                    **self._meta_settings(),
+                    inner_cycles=self.own.inner_cycles,
+                    **self.own.meta_step_settings(),
                 )  # fmt: skip
             }
             norms = {k: v for k, v in learner_tensors(learners[0]).items() if k.startswith(NORMALIZERS)}
@@ -243,49 +264,20 @@ class _MetaInitAgent(LearnerAgent):
 
 
 class ReptileAgent(_MetaInitAgent):
+    """A Reptile meta-initialization over the sources, then the target."""
+
+    Settings = ReptileSettings
     name, method = "reptile", "Reptile: theta <- theta + meta_step * mean(phi - theta)"
-
-    def __init__(
-        self,
-        sources: list[str] | str | None = None,
-        pretrain_epochs: int = 1,
-        pretrain_cycles: int | None = None,
-        inner_cycles: int = 1,
-        meta_step: float = 0.5,
-        device: str = "cpu",
-        **config: Any,
-    ) -> None:
-        super().__init__(
-            sources, pretrain_epochs, pretrain_cycles, inner_cycles, meta_step, "sgd", device, config
-        )
-
-    def _meta_settings(self) -> dict[str, Any]:
-        return {"meta_step": self.meta_lr}
 
     def _meta_gradient(self, meta: MetaParameters, learner: DDPGLearner, batch: int) -> list[torch.Tensor]:
         return reptile_gradient(list(meta.parameters()), [learner_parameters(learner)])
 
 
 class FOMAMLAgent(_MetaInitAgent):
+    """A first-order MAML meta-initialization over the sources, then the target."""
+
+    Settings = FOMAMLSettings
     name, method = "maml_fo", "first-order MAML: theta <- opt(theta, mean query gradient at phi)"
-
-    def __init__(
-        self,
-        sources: list[str] | str | None = None,
-        pretrain_epochs: int = 1,
-        pretrain_cycles: int | None = None,
-        inner_cycles: int = 1,
-        meta_lr: float = 1e-3,
-        meta_optimizer: str = "adam",
-        device: str = "cpu",
-        **config: Any,
-    ) -> None:
-        super().__init__(
-            sources, pretrain_epochs, pretrain_cycles, inner_cycles, meta_lr, meta_optimizer, device, config
-        )
-
-    def _meta_settings(self) -> dict[str, Any]:
-        return {"meta_lr": self.meta_lr, "meta_optimizer": self.meta_optimizer}
 
     def _meta_gradient(self, meta: MetaParameters, learner: DDPGLearner, batch: int) -> list[torch.Tensor]:
         return query_gradient(learner, learner.sample(batch))

@@ -19,6 +19,7 @@ replays the sources' pre-training data in the same batch; no source env steps ar
 from __future__ import annotations
 
 import time
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -30,7 +31,7 @@ from modbench.baselines.pretraining import (
     CANONICAL_DIM,
     GOAL_DIM,
     CanonicalController,
-    Pretraining,
+    PretrainingSettings,
     RewardFn,
     canonical_learner,
     explore_rng,
@@ -133,35 +134,25 @@ class MultiTaskLearner(DDPGLearner):
             self.context.rows = None
 
 
+@dataclass(frozen=True)
+class MultiTaskSettings(PretrainingSettings):
+    target_slot: str = "new"  # the target's task slot: a new one, or a source's (its id)
+    joint: bool = False  # go on training the sources' slots beside the target's
+
+    def check(self, agent: str) -> None:
+        super().check(agent)
+        if self.target_slot != "new" and self.target_slot not in self.pretraining.sources:
+            raise ModbenchError(
+                f"{agent}: target_slot must be 'new' or one of the sources "
+                f"{list(self.pretraining.sources)}, got {self.target_slot!r}"
+            )
+
+
 class MultiTaskAgent(LearnerAgent):
-    name = ""
+    Settings = MultiTaskSettings
+    own: MultiTaskSettings
     heads = False
     conditioning = ""
-
-    def __init__(
-        self,
-        sources: list[str] | str | None = None,
-        pretrain_epochs: int = 1,
-        pretrain_cycles: int | None = None,
-        target_slot: str = "new",
-        joint: bool = False,
-        device: str = "cpu",
-        **config: Any,
-    ) -> None:
-        self.pretraining = Pretraining.parse(self.name, sources, pretrain_epochs, pretrain_cycles)
-        if target_slot != "new" and target_slot not in self.pretraining.sources:
-            raise ModbenchError(
-                f"{self.name}: target_slot must be 'new' or one of the sources "
-                f"{list(self.pretraining.sources)}, got {target_slot!r}"
-            )
-        if not isinstance(joint, bool):
-            raise ModbenchError(f"{self.name}: joint must be true or false, got {joint!r}")
-        self.target_slot = target_slot
-        self.joint = joint
-        super().__init__(device, **config)
-
-    def own_settings(self) -> dict[str, Any]:
-        return {**self.pretraining.settings(), "target_slot": self.target_slot, "joint": self.joint}
 
     def _buffer(self, spec_steps: int, reward_fn: RewardFn, transitions: int) -> HERBuffer:
         config = self.config
@@ -174,17 +165,17 @@ class MultiTaskAgent(LearnerAgent):
         started = time.perf_counter()
         task_id, budget, seed, batch = run.task_id, run.budget, run.seed, run.batch_size
         spec = task_spec(task_id)
-        sources = open_sources(self.pretraining, task_id, seed)
+        sources = open_sources(self.own.pretraining, task_id, seed)
         try:
-            cycles = self.pretraining.cycles_per_source(self.name, budget)
-            names = list(self.pretraining.sources)
-            slots = len(names) + (1 if self.target_slot == "new" else 0)
+            cycles = self.own.pretraining.cycles_per_source(self.name, budget)
+            names = list(self.own.pretraining.sources)
+            slots = len(names) + (1 if self.own.target_slot == "new" else 0)
             learner = canonical_learner(
                 spec, run.reward, self.config, seed, self.device,
                 learner_class=MultiTaskLearner, slots=slots, heads=self.heads,
             )  # fmt: skip
             assert isinstance(learner, MultiTaskLearner)
-            target_slot = len(names) if self.target_slot == "new" else names.index(self.target_slot)
+            target_slot = len(names) if self.own.target_slot == "new" else names.index(self.own.target_slot)
             learner.add_task(task_id, target_slot, learner.buffer)
             for i, source in enumerate(sources):
                 steps = source.spec.max_episode_steps
@@ -207,15 +198,15 @@ class MultiTaskAgent(LearnerAgent):
                 success[source.id] = source.success(controller, budget.test_episodes)
             self.info = {
                 "pretraining": pretraining_info(
-                    self.pretraining,
+                    self.own.pretraining,
                     budget,
                     sources,
                     updates,
                     started,
                     success,
                     method=f"joint multi-task DDPG+HER ({self.conditioning})",
-                    target_slot=self.target_slot,
-                    joint=self.joint,
+                    target_slot=self.own.target_slot,
+                    joint=self.own.joint,
                     batch_per_update=f"{batch} samples of each of {len(names)} source(s)",
                 )  # fmt: skip
             }
@@ -223,7 +214,7 @@ class MultiTaskAgent(LearnerAgent):
                 source.close()
             sources = []
             learner.select(task_id)
-            learner.trained = [task_id, *names] if self.joint else [task_id]
+            learner.trained = [task_id, *names] if self.own.joint else [task_id]
             return train_target(learner, run)
         finally:
             for source in sources:
@@ -231,8 +222,12 @@ class MultiTaskAgent(LearnerAgent):
 
 
 class OneHotAgent(MultiTaskAgent):
+    """Multi-task DDPG+HER on the sources with a task one-hot input, then the target."""
+
     name, heads, conditioning = "mtl_onehot", False, "task one-hot input"
 
 
 class MultiHeadAgent(MultiTaskAgent):
+    """Multi-task DDPG+HER on the sources, a shared trunk and one head per task, then the target."""
+
     name, heads, conditioning = "mtl_multihead", True, "shared trunk, one head per task"

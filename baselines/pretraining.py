@@ -34,6 +34,7 @@ from modbench.core.modules import Composer
 from modbench.core.registry import make_task, task_spec
 from modbench.core.spec import TaskSpec
 from modbench.learn.agents import Budget, EvalPoint, TargetRun
+from modbench.learn.base import AgentSettings
 from modbench.learn.ddpg import DDPGConfig, DDPGLearner
 from modbench.learn.replay import Segment
 from modbench.learn.training import evaluate, train_loop, update_learners
@@ -115,6 +116,24 @@ class Pretraining:
 
     def settings(self) -> dict[str, Any]:
         return {"sources": list(self.sources), "pretrain_epochs": self.epochs, "pretrain_cycles": self.cycles}
+
+
+@dataclass(frozen=True)
+class PretrainingSettings(AgentSettings):
+    """The settings every transfer baseline takes: its source tasks and their pre-training budget."""
+
+    sources: list[str] | str | None = None  # a source task id or a list of them (required)
+    pretrain_epochs: int = 1  # pre-training epochs of the target budget's cycle structure, in total
+    pretrain_cycles: int | None = None  # cycles per pre-training epoch (default: the budget's cycles)
+
+    def check(self, agent: str) -> None:
+        parsed = Pretraining.parse(agent, self.sources, self.pretrain_epochs, self.pretrain_cycles)
+        object.__setattr__(self, "sources", list(parsed.sources))
+        super().check(agent)
+
+    @property
+    def pretraining(self) -> Pretraining:
+        return Pretraining(tuple(self.sources or ()), self.pretrain_epochs, self.pretrain_cycles)
 
 
 class SourceTask:

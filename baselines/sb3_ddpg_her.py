@@ -38,6 +38,8 @@ class _PredictController:
 
 
 class SB3DDPGHerAgent(Agent):
+    """Stable-Baselines3's DDPG+HER: the reference implementation for fidelity."""
+
     def __init__(
         self, device: str = "cpu", tau: float = 0.05, noise_std: float = 0.2, hidden: int = 256
     ) -> None:

@@ -1,4 +1,4 @@
-"""``modbench tasks``, ``decompositions``, ``check`` and ``scenarios``: what can be run."""
+"""``modbench tasks``, ``agents``, ``decompositions``, ``check`` and ``scenarios``: what can be run."""
 
 from __future__ import annotations
 
@@ -26,6 +26,61 @@ def cmd_tasks(args: argparse.Namespace) -> int:
         names = ", ".join(shipped().names(task_id))
         rows.append((task_id, spec.simulator, spec.robot, str(spec.max_episode_steps), graph, names))
     print_table(("task", "simulator", "robot", "T", "modules (graph)", "decompositions"), rows)
+    return 0
+
+
+def agent_settings(name: str) -> list[tuple[str, str, str]]:
+    """(setting, type, default) of an agent's own settings: a learner agent's ``Settings`` fields,
+    else its constructor's keyword parameters."""
+    import dataclasses
+    import inspect
+    import typing
+
+    from modbench.learn.agents import agent_factory
+    from modbench.learn.base import LearnerAgent
+
+    factory = agent_factory(name)
+    if isinstance(factory, type) and issubclass(factory, LearnerAgent):
+        hints = typing.get_type_hints(factory.Settings)
+        out = []
+        for f in dataclasses.fields(factory.Settings):
+            default = f.default_factory() if f.default_factory is not dataclasses.MISSING else f.default
+            out.append((f.name, _type_name(hints[f.name]), repr(default)))
+        return out
+    parameters = inspect.signature(factory).parameters.values()
+    return [(p.name, str(p.annotation), repr(p.default)) for p in parameters if p.kind is p.KEYWORD_ONLY
+            or (p.kind is p.POSITIONAL_OR_KEYWORD and p.name != "device")]  # fmt: skip
+
+
+def _type_name(hint: Any) -> str:
+    return str(hint).replace("typing.", "") if not isinstance(hint, type) else hint.__name__
+
+
+def cmd_agents(args: argparse.Namespace) -> int:
+    import dataclasses
+    import typing
+
+    from modbench.learn.agents import agent_factory, agent_names
+    from modbench.learn.base import LearnerAgent
+    from modbench.learn.ddpg import DDPGConfig
+
+    for name in agent_names():
+        factory = agent_factory(name)
+        doc = (getattr(factory, "__doc__", None) or "").strip().splitlines()
+        print(f"{name}" + (f": {doc[0]}" if doc else ""))
+        rows = agent_settings(name)
+        for setting, kind, default in rows:
+            print(f"    {setting:16} {kind:28} default {default}")
+        if not rows:
+            print("    (no settings of its own)")
+        if isinstance(factory, type) and issubclass(factory, LearnerAgent):
+            print("    and device (cpu | cuda) and the DDPG settings below")
+        else:
+            print("    and device (cpu | cuda)")
+    hints = typing.get_type_hints(DDPGConfig)
+    print("DDPG settings of every agent built on the shared learner (baselines HER's defaults):")
+    for f in dataclasses.fields(DDPGConfig):
+        print(f"    {f.name:16} {_type_name(hints[f.name]):28} default {f.default!r}")
     return 0
 
 
@@ -100,6 +155,12 @@ def add_parsers(sub: Any) -> None:
     """Add the tasks, decompositions, check, scenarios commands to the subparsers ``sub``."""
     p = sub.add_parser("tasks", help="list every registered task with its simulator and modules")
     p.set_defaults(func=cmd_tasks)
+
+    p = sub.add_parser(
+        "agents",
+        help="list every agent with its settings (type, default), for --set and a matrix's settings",
+    )
+    p.set_defaults(func=cmd_agents)
 
     p = sub.add_parser(
         "decompositions",

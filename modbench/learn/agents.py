@@ -179,11 +179,16 @@ def agent_names() -> list[str]:
     return sorted(_AGENTS)
 
 
-def make_agent(name: str, **settings: Any) -> Agent:
+def agent_factory(name: str) -> AgentFactory:
+    """What ``make_agent(name, ...)`` calls (a class, for the bundled agents)."""
     try:
-        factory = _AGENTS[name]
+        return _AGENTS[name]
     except KeyError:
         raise UnknownNameError("agent", name, agent_names()) from None
+
+
+def make_agent(name: str, **settings: Any) -> Agent:
+    factory = agent_factory(name)
     if "device" in settings:
         settings["device"] = check_device(settings["device"], f"agent {name!r}: device")
     try:

@@ -26,7 +26,7 @@ can be written back to a repository (``save_to``).
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -42,9 +42,8 @@ from modbench.core.modules import Composer, ModuleView
 from modbench.core.provenance import git_commit
 from modbench.core.registry import task_spec
 from modbench.core.spec import TaskSpec
-from modbench.core.validate import checked
 from modbench.learn.agents import Budget, EvalPoint, TargetRun, register_agent
-from modbench.learn.base import LearnerAgent
+from modbench.learn.base import AgentSettings, LearnerAgent
 from modbench.learn.ddpg import (
     DDPGLearner,
     average_tensors,
@@ -110,61 +109,49 @@ class TransferChoice:
     skipped: tuple[str, ...] = ()  # parameters left random by a forced partial copy
 
 
+@dataclass(frozen=True)
+class MDDPGSettings(AgentSettings):
+    """M-DDPG's own settings (README: "Modules, the repository and transfer")."""
+
+    transfer: str = "hard"  # none | hard | soft (TRANSFER_MODES)
+    sources: dict[str, str] = field(
+        default_factory=dict
+    )  # module -> "task:module": the stored module it starts from
+    repo: str | None = None  # the module repository (default: the shipped one)
+    force: bool | list[str] = False  # copy what fits from an incompatible source: every module, or these
+    soft_k: int = 2  # soft transfer: how many stored modules are combined
+    soft_method: str = "distill"  # soft transfer: distill | average (SOFT_METHODS)
+    save_to: str | None = None  # a repository the trained modules are stored in
+    decomposition: str = DEFAULT_DECOMPOSITION  # the task's decomposition (modbench.core.decompose)
+    frozen: list[str] = field(default_factory=list)  # modules that act but are never updated
+
+    def check(self, agent: str) -> None:
+        for name, empty in (("sources", {}), ("frozen", [])):  # none given: none
+            if getattr(self, name) is None:
+                object.__setattr__(self, name, empty)
+        super().check(agent)
+        if self.transfer not in TRANSFER_MODES:
+            raise ModbenchError(
+                f"{agent}: unknown transfer {self.transfer!r}; choose one of {', '.join(TRANSFER_MODES)}"
+            )
+        if self.soft_method not in SOFT_METHODS:
+            raise ModbenchError(
+                f"{agent}: unknown soft_method {self.soft_method!r}; choose one of {', '.join(SOFT_METHODS)}"
+            )
+        if self.soft_k < 1:
+            raise ModbenchError(f"{agent}: soft_k must be >= 1")
+
+
 class MDDPGAgent(LearnerAgent):
-    def __init__(
-        self,
-        device: str = "cpu",
-        transfer: str = "hard",
-        sources: dict[str, str] | None = None,
-        repo: str | None = None,
-        force: bool | list[str] = False,
-        soft_k: int = 2,
-        soft_method: str = "distill",
-        save_to: str | None = None,
-        decomposition: str = DEFAULT_DECOMPOSITION,
-        frozen: list[str] | None = None,
-        **config: Any,
-    ) -> None:
-        transfer = checked(transfer, str, "mddpg: transfer")
-        soft_method = checked(soft_method, str, "mddpg: soft_method")
-        sources = checked(sources, dict[str, str] | None, "mddpg: sources")
-        repo, save_to = (
-            checked(repo, str | None, "mddpg: repo"),
-            checked(save_to, str | None, "mddpg: save_to"),
-        )
-        force = checked(force, bool | list[str], "mddpg: force")
-        soft_k = checked(soft_k, int, "mddpg: soft_k")
-        decomposition = checked(decomposition, str, "mddpg: decomposition")
-        frozen = checked(frozen, list[str] | None, "mddpg: frozen")
-        if transfer not in TRANSFER_MODES:
-            raise ModbenchError(
-                f"mddpg: unknown transfer {transfer!r}; choose one of {', '.join(TRANSFER_MODES)}"
-            )
-        if soft_method not in SOFT_METHODS:
-            raise ModbenchError(
-                f"mddpg: unknown soft_method {soft_method!r}; choose one of {', '.join(SOFT_METHODS)}"
-            )
-        if soft_k < 1:
-            raise ModbenchError("mddpg: soft_k must be >= 1")
-        super().__init__(device, **config)
-        self.transfer = transfer
-        self.sources = dict(sources or {})
-        self.repo = repo
-        self.force = force
-        self.soft_k = soft_k
-        self.soft_method = soft_method
-        self.save_to = save_to
-        self.decomposition = decomposition
-        self.frozen = list(frozen or [])
+    """M-DDPG: one learner per module, modules initialized from a repository (thesis chapter 4)."""
+
+    name, Settings = "mddpg", MDDPGSettings
+    own: MDDPGSettings
+
+    def __init__(self, device: str = "cpu", **settings: Any) -> None:
+        super().__init__(device, **settings)
         self.choices: list[TransferChoice] = []
         self.source_steps: dict[str, int] = {}  # repository id -> env steps it was trained with
-
-    def own_settings(self) -> dict[str, Any]:
-        return {
-            "transfer": self.transfer, "sources": self.sources, "repo": self.repo, "force": self.force,
-            "soft_k": self.soft_k, "soft_method": self.soft_method, "save_to": self.save_to,
-            "decomposition": self.decomposition, "frozen": self.frozen,
-        }  # fmt: skip
 
     def run_info(self) -> dict[str, Any]:
         """How each module was initialized, the decomposition, and the env steps the transferred
@@ -172,7 +159,7 @@ class MDDPGAgent(LearnerAgent):
         pre-training is compared with in the report's budgets table)."""
         info: dict[str, Any] = {
             "transfer": [asdict(c) for c in self.choices],
-            "decomposition": self.decomposition,
+            "decomposition": self.own.decomposition,
         }
         if self.source_steps:
             info["pretraining"] = {
@@ -183,20 +170,20 @@ class MDDPGAgent(LearnerAgent):
         return info
 
     def repository(self) -> ModuleRepository:
-        if self.repo is not None and not Path(self.repo).is_dir():
+        if self.own.repo is not None and not Path(self.own.repo).is_dir():
             raise RepositoryError(
-                f"mddpg: repo {self.repo!r} is not a folder (a module repository); check the path"
+                f"mddpg: repo {self.own.repo!r} is not a folder (a module repository); check the path"
             )
-        return ModuleRepository(self.repo or SHIPPED)
+        return ModuleRepository(self.own.repo or SHIPPED)
 
     def _initialize(self, spec: TaskSpec, views: list[ModuleView], learners: list[DDPGLearner]) -> None:
-        unknown = sorted(set(self.sources) - set(spec.module_names))
+        unknown = sorted(set(self.own.sources) - set(spec.module_names))
         if unknown:
             raise ModbenchError(
                 f"mddpg: sources name unknown module(s) {unknown} of {spec.id}: {list(spec.module_names)}"
             )
         self.choices = []
-        needs_repo = self.transfer != "none" or self.sources
+        needs_repo = self.own.transfer != "none" or self.own.sources
         repository = self.repository() if needs_repo else None
         stored = repository.descriptors() if repository is not None else []
         for view, learner in zip(views, learners, strict=True):
@@ -214,11 +201,11 @@ class MDDPGAgent(LearnerAgent):
         stored: list[ModuleDescriptor],
     ) -> TransferChoice:
         name = view.spec.name
-        if repository is None or (self.transfer == "none" and name not in self.sources):
+        if repository is None or (self.own.transfer == "none" and name not in self.own.sources):
             return TransferChoice(name, "none")
         matches = rank(spec, view.spec, view.obs_dim, self.config.hidden, stored)
-        if name in self.sources:
-            ref = self.sources[name]
+        if name in self.own.sources:
+            ref = self.own.sources[name]
             named = [m for m in matches if m.descriptor.ref == ref]
             if not named:
                 known = sorted({d.ref for d in stored})
@@ -232,16 +219,20 @@ class MDDPGAgent(LearnerAgent):
         usable = [m for m in matches if m.compatible or self.forced(name)]
         if not usable:
             return TransferChoice(name, "none")
-        chosen = usable[:1] if self.transfer == "hard" else usable[: self.soft_k]
+        chosen = usable[:1] if self.own.transfer == "hard" else usable[: self.own.soft_k]
         weighted = [(m, m.score) for m in chosen]
         skipped = self._copy(learner, repository, weighted, self.forced(name))
         ids = tuple((m.descriptor.id, round(w / sum(x for _, x in weighted), 6)) for m, w in weighted)
-        mode = self.transfer if self.transfer == "hard" or len(chosen) == 1 else f"soft-{self.soft_method}"
+        mode = (
+            self.own.transfer
+            if self.own.transfer == "hard" or len(chosen) == 1
+            else f"soft-{self.own.soft_method}"
+        )
         return TransferChoice(name, mode, ids, chosen[0].score, skipped)
 
     def forced(self, module: str) -> bool:
         """Whether ``force`` applies to ``module``: ``force = true`` (every module) or a list naming it."""
-        return self.force is True or (isinstance(self.force, list) and module in self.force)
+        return self.own.force is True or (isinstance(self.own.force, list) and module in self.own.force)
 
     def _refuse_unless_forced(self, module: str, match: Match) -> None:
         if match.problems and not self.forced(module):
@@ -262,16 +253,16 @@ class MDDPGAgent(LearnerAgent):
         if len(loaded) == 1:
             return tuple(load_learner_tensors(learner, loaded[0], partial=partial))
         weights = [w for _, w in weighted]
-        if self.soft_method == "distill" and not any(m.problems for m, _ in weighted):
+        if self.own.soft_method == "distill" and not any(m.problems for m, _ in weighted):
             distill_tensors(learner, loaded, weights)
             return ()
         return tuple(load_learner_tensors(learner, average_tensors(loaded, weights), partial=partial))
 
     def fit(self, run: TargetRun) -> list[EvalPoint]:
-        spec = decomposed(task_spec(run.task_id), self.decomposition)
+        spec = decomposed(task_spec(run.task_id), self.own.decomposition)
         for setting, names in (
-            ("frozen", self.frozen),
-            ("force", self.force if isinstance(self.force, list) else []),
+            ("frozen", self.own.frozen),
+            ("force", self.own.force if isinstance(self.own.force, list) else []),
         ):
             unknown = sorted(set(names) - set(spec.module_names))
             if unknown:
@@ -295,12 +286,12 @@ class MDDPGAgent(LearnerAgent):
             for i, view in enumerate(views)
         ]
         self._initialize(spec, views, learners)
-        frozen = frozenset(spec.module_names.index(name) for name in self.frozen)
+        frozen = frozenset(spec.module_names.index(name) for name in self.own.frozen)
         curve = train_loop(
             run.env, run.eval_env, composer, ModularController(views, learners, frozen), run.budget, run.seed,
             run.batch_size, run.on_epoch, run.checkpoint,
         )  # fmt: skip
-        if self.save_to:
+        if self.own.save_to:
             self._save(spec, views, learners, run.budget, run.seed, curve)
         return curve
 
@@ -308,7 +299,7 @@ class MDDPGAgent(LearnerAgent):
         self, spec: TaskSpec, views: list[ModuleView], learners: list[DDPGLearner], budget: Budget, seed: int,
         curve: list[EvalPoint],
     ) -> None:  # fmt: skip
-        repository = ModuleRepository(Path(str(self.save_to)))
+        repository = ModuleRepository(Path(str(self.own.save_to)))
         for view, learner, choice in zip(views, learners, self.choices, strict=True):
             descriptor = ModuleDescriptor(
                 task=spec.id, module=view.spec.name, skill=view.spec.skill, simulator=spec.simulator,

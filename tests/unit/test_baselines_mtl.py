@@ -105,5 +105,5 @@ def test_a_resumed_multitask_run_ends_with_the_same_curve(tmp_path, settings):
 def test_multitask_settings_are_checked():
     with pytest.raises(ModbenchError, match="target_slot must be 'new' or one of the sources"):
         make_agent("mtl_onehot", sources=["modbench/ToyReach-v0"], target_slot="modbench/FetchPush-v0")
-    with pytest.raises(ModbenchError, match="joint must be true or false"):
+    with pytest.raises(ModbenchError, match="joint: expected true or false"):
         make_agent("mtl_multihead", sources=["modbench/ToyReach-v0"], joint="yes")

@@ -162,3 +162,26 @@ def test_run_refuses_a_matrix_and_a_scenario_mixed_in_one_line(argv, message):
     result = _run(*argv)
     lines = result.stderr.strip().splitlines()
     assert result.returncode == 2 and len(lines) == 1 and message in lines[0], result.stderr
+
+
+def test_agents_lists_every_agent_with_its_settings_and_defaults(capsys):
+    assert main(["agents"]) == 0
+    out = capsys.readouterr().out
+    for name in (
+        "ddpg_her",
+        "mddpg",
+        "finetune",
+        "mtl_onehot",
+        "mtl_multihead",
+        "reptile",
+        "maml_fo",
+        "sb3_ddpg_her",
+    ):
+        assert f"\n{name}: " in f"\n{out}"
+    mddpg = out.split("\nmddpg: ")[1].split("\nmtl_multihead: ")[0]
+    assert "transfer" in mddpg and "default 'hard'" in mddpg and "frozen           list[str]" in mddpg
+    assert "meta_step" in out.split("\nreptile: ")[1].split("\nsb3_ddpg_her: ")[0]
+    assert (
+        "lr_actor" in out.split("DDPG settings of every agent")[1]
+        and "default 0.001" in out.split("DDPG settings of every agent")[1]
+    )
