@@ -11,11 +11,11 @@ from typing import Any
 
 import gymnasium
 
-from modbench.core.errors import UnknownNameError
 from modbench.core.modules import Composer
+from modbench.core.named import Named
 from modbench.core.spec import TaskSpec
 
-_TASKS: dict[str, TaskSpec] = {}
+_TASKS: Named[TaskSpec] = Named("task")
 
 
 def register_task(spec: TaskSpec, entry_point: str, kwargs: dict[str, Any] | None = None) -> None:
@@ -27,18 +27,15 @@ def register_task(spec: TaskSpec, entry_point: str, kwargs: dict[str, Any] | Non
         max_episode_steps=spec.max_episode_steps,
         kwargs=dict(kwargs or {}),
     )
-    _TASKS[spec.id] = spec
+    _TASKS.add(spec.id, spec)
 
 
 def task_ids() -> list[str]:
-    return sorted(_TASKS)
+    return _TASKS.names()
 
 
 def task_spec(task_id: str) -> TaskSpec:
-    try:
-        return _TASKS[task_id]
-    except KeyError:
-        raise UnknownNameError("task", task_id, task_ids()) from None
+    return _TASKS.get(task_id)
 
 
 def make_task(task_id: str, **kwargs: Any) -> gymnasium.Env:

@@ -13,7 +13,8 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from modbench.core.errors import ModbenchError, UnknownNameError
+from modbench.core.errors import ModbenchError
+from modbench.core.named import Named
 from modbench.core.validate import check_dataclass, check_device
 
 if TYPE_CHECKING:
@@ -168,23 +169,20 @@ class Agent:
 
 
 AgentFactory = Callable[..., Agent]
-_AGENTS: dict[str, AgentFactory] = {}
+_AGENTS: Named[AgentFactory] = Named("agent")
 
 
 def register_agent(name: str, factory: AgentFactory) -> None:
-    _AGENTS[name] = factory
+    _AGENTS.add(name, factory)
 
 
 def agent_names() -> list[str]:
-    return sorted(_AGENTS)
+    return _AGENTS.names()
 
 
 def agent_factory(name: str) -> AgentFactory:
     """What ``make_agent(name, ...)`` calls (a class, for the bundled agents)."""
-    try:
-        return _AGENTS[name]
-    except KeyError:
-        raise UnknownNameError("agent", name, agent_names()) from None
+    return _AGENTS.get(name)
 
 
 def make_agent(name: str, **settings: Any) -> Agent:
