@@ -4,6 +4,8 @@ VENV ?= .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed-stamp
 PROFILE ?= default
+# make benchmark trains with one worker per core (modbench run alone leaves one core free)
+WORKERS ?= $(shell nproc 2>/dev/null || echo 2)
 
 .PHONY: install test test-fast check benchmark regress regress-reference clean
 
@@ -30,7 +32,7 @@ check: install
 # (report.html, report.pdf, metrics.json in the same folder), written even when some runs failed:
 # it names them; the target then still fails with the runner's status.
 benchmark: install
-	$(BIN)/modbench run $(PROFILE) --results results/$(PROFILE); status=$$?; \
+	$(BIN)/modbench run $(PROFILE) --results results/$(PROFILE) --workers $(WORKERS); status=$$?; \
 	$(BIN)/modbench report results/$(PROFILE) && exit $$status
 
 # The CI regression gate: the ci profile's transfer metrics against the committed reference.
