@@ -63,7 +63,4 @@ class DDPGHerAgent(LearnerAgent):
             seed=run.seed,
             device=self.device,
         )
-        return train_loop(
-            run.env, run.eval_env, Composer(spec), MonolithicController(learner), run.budget, run.seed,
-            run.batch_size, run.on_epoch, run.checkpoint,
-        )  # fmt: skip
+        return train_loop(run, Composer(spec), MonolithicController(learner))

@@ -16,16 +16,7 @@ from __future__ import annotations
 import time
 from dataclasses import dataclass
 
-from modbench.baselines.pretraining import (
-    CanonicalController,
-    PretrainingSettings,
-    canonical_learner,
-    explore_rng,
-    open_sources,
-    pretraining_info,
-    train_cycle,
-    train_target,
-)
+from modbench.baselines import pretraining
 from modbench.core.errors import ModbenchError
 from modbench.core.registry import task_spec
 from modbench.learn.agents import EvalPoint, TargetRun
@@ -34,7 +25,7 @@ from modbench.learn.ddpg import learner_tensors, load_learner_tensors
 
 
 @dataclass(frozen=True)
-class FinetuneSettings(PretrainingSettings):
+class FinetuneSettings(pretraining.PretrainingSettings):
     def check(self, agent: str) -> None:
         super().check(agent)
         if len(self.pretraining.sources) != 1:
@@ -53,28 +44,31 @@ class FinetuneAgent(LearnerAgent):
     def fit(self, run: TargetRun) -> list[EvalPoint]:
         started = time.perf_counter()
         budget, seed = run.budget, run.seed
-        (source,) = open_sources(self.own.pretraining, run.task_id, seed)
+        (source,) = pretraining.open_sources(self.own.pretraining, run.task_id, seed)
         try:
             cycles = self.own.pretraining.cycles_per_source("finetune", budget)
-            learner = canonical_learner(
+            learner = pretraining.canonical_learner(
                 source.spec, source.reward_fn, self.config, seed * 1000 + 100, self.device,
                 transitions=cycles * budget.episodes_per_cycle * source.spec.max_episode_steps,
             )  # fmt: skip
-            controller = CanonicalController(learner, source.spec)
-            rng = explore_rng(seed)
+            controller = pretraining.CanonicalController(learner, source.spec)
+            rng = pretraining.explore_rng(seed)
             updates = sum(
-                train_cycle(source, learner, controller, rng, budget, run.batch_size) for _ in range(cycles)
+                pretraining.train_cycle(source, learner, controller, rng, budget, run.batch_size)
+                for _ in range(cycles)
             )
             success = {source.id: source.success(controller, budget.test_episodes)}
             tensors = learner_tensors(learner)
             self.info = {
-                "pretraining": pretraining_info(
+                "pretraining": pretraining.record(
                     self.own.pretraining, budget, [source], updates, started, success
                 ),
                 "copied": "actor, critic and normalizers of the source network",
             }
         finally:
             source.close()
-        target = canonical_learner(task_spec(run.task_id), run.reward, self.config, seed, self.device)
+        target = pretraining.canonical_learner(
+            task_spec(run.task_id), run.reward, self.config, seed, self.device
+        )
         load_learner_tensors(target, tensors)
-        return train_target(target, run)
+        return pretraining.train_target(target, run)

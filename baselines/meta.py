@@ -32,16 +32,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from modbench.baselines.pretraining import (
-    CanonicalController,
-    PretrainingSettings,
-    canonical_learner,
-    explore_rng,
-    open_sources,
-    pretraining_info,
-    train_cycle,
-    train_target,
-)
+from modbench.baselines import pretraining
 from modbench.core.errors import ModbenchError
 from modbench.core.registry import task_spec
 from modbench.learn.agents import Budget, EvalPoint, TargetRun
@@ -124,7 +115,7 @@ def learner_parameters(learner: DDPGLearner) -> list[torch.Tensor]:
 
 
 @dataclass(frozen=True)
-class MetaSettings(PretrainingSettings):
+class MetaSettings(pretraining.PretrainingSettings):
     """The settings of a meta-initialization: pre-training, inner cycles and the meta step."""
 
     inner_cycles: int = 1  # cycles of ordinary training per source in each meta-iteration
@@ -182,7 +173,7 @@ class _MetaInitAgent(LearnerAgent):
         """The meta-initialization (actor, critic, normalizer statistics) over the sources, with
         updates on ``batch`` samples."""
         started = time.perf_counter()
-        sources = open_sources(self.own.pretraining, task_id, seed)
+        sources = pretraining.open_sources(self.own.pretraining, task_id, seed)
         try:
             cycles = self.own.pretraining.cycles_per_source(self.name, budget)
             iterations = cycles // self.own.inner_cycles
@@ -192,7 +183,7 @@ class _MetaInitAgent(LearnerAgent):
                     f"= {self.own.inner_cycles}; raise pretrain_epochs or lower inner_cycles"
                 )
             learners = [
-                canonical_learner(
+                pretraining.canonical_learner(
                     s.spec,
                     s.reward_fn,
                     self.config,
@@ -208,8 +199,10 @@ class _MetaInitAgent(LearnerAgent):
             shared = learners[0].policy
             for learner in learners[1:]:  # one pair of normalizers for every source
                 learner.policy.obs_norm, learner.policy.goal_norm = shared.obs_norm, shared.goal_norm
-            controllers = [CanonicalController(lr, s.spec) for lr, s in zip(learners, sources, strict=True)]
-            init = canonical_learner(
+            controllers = [
+                pretraining.CanonicalController(lr, s.spec) for lr, s in zip(learners, sources, strict=True)
+            ]
+            init = pretraining.canonical_learner(
                 task_spec(task_id), learners[0].buffer.reward_fn, self.config, seed, self.device, 1
             )
             meta = MetaParameters(init)
@@ -218,14 +211,14 @@ class _MetaInitAgent(LearnerAgent):
                 if self.own.meta_optimizer == "sgd"
                 else torch.optim.Adam(meta.parameters(), lr=self.own.meta_lr)
             )
-            rng = explore_rng(seed)
+            rng = pretraining.explore_rng(seed)
             updates = 0
             for _ in range(iterations):
                 per_task = []
                 for source, learner, controller in zip(sources, learners, controllers, strict=True):
                     meta.load_into(learner)
                     for _ in range(self.own.inner_cycles):
-                        updates += train_cycle(source, learner, controller, rng, budget, batch)
+                        updates += pretraining.train_cycle(source, learner, controller, rng, budget, batch)
                     per_task.append(self._meta_gradient(meta, learner, batch))
                 apply_meta_gradient(meta.parameters(), mean_gradients(per_task), optimizer)
             for learner in learners:  # the sources' success at theta itself
@@ -233,20 +226,10 @@ class _MetaInitAgent(LearnerAgent):
             success = {
                 s.id: s.success(c, budget.test_episodes) for s, c in zip(sources, controllers, strict=True)
             }
-            self.info = {
-                "pretraining": pretraining_info(
-                    self.own.pretraining,
-                    budget,
-                    sources,
-                    updates,
-                    started,
-                    success,
-                    method=self.method,
-                    meta_iterations=iterations,
-                    inner_cycles=self.own.inner_cycles,
-                    **self.own.meta_step_settings(),
-                )  # fmt: skip
-            }
+            done = pretraining.record(self.own.pretraining, budget, sources, updates, started, success)
+            method = {"method": self.method, "meta_iterations": iterations}
+            steps = {"inner_cycles": self.own.inner_cycles, **self.own.meta_step_settings()}
+            self.info = {"pretraining": done | method | steps}
             norms = {k: v for k, v in learner_tensors(learners[0]).items() if k.startswith(NORMALIZERS)}
             return {**meta.tensors(), **norms}
         finally:
@@ -258,9 +241,11 @@ class _MetaInitAgent(LearnerAgent):
 
     def fit(self, run: TargetRun) -> list[EvalPoint]:
         tensors = self.meta_train(run.task_id, run.budget, run.seed, run.batch_size)
-        target = canonical_learner(task_spec(run.task_id), run.reward, self.config, run.seed, self.device)
+        target = pretraining.canonical_learner(
+            task_spec(run.task_id), run.reward, self.config, run.seed, self.device
+        )
         load_learner_tensors(target, tensors)
-        return train_target(target, run)
+        return pretraining.train_target(target, run)
 
 
 class ReptileAgent(_MetaInitAgent):

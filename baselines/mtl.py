@@ -26,19 +26,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from modbench.baselines.pretraining import (
-    ACTION_DIM,
-    CANONICAL_DIM,
-    GOAL_DIM,
-    CanonicalController,
-    PretrainingSettings,
-    RewardFn,
-    canonical_learner,
-    explore_rng,
-    open_sources,
-    pretraining_info,
-    train_target,
-)
+from modbench.baselines import pretraining
 from modbench.core.errors import ModbenchError
 from modbench.core.registry import task_spec
 from modbench.learn.agents import EvalPoint, TargetRun
@@ -104,9 +92,9 @@ class MultiTaskLearner(DDPGLearner):
     def __init__(self, slots: int, heads: bool, **kwargs: Any) -> None:
         super().__init__(**kwargs)
         self.context = TaskContext()
-        hidden, d = self.config.hidden, CANONICAL_DIM + GOAL_DIM
-        actor = TaskConditioned(d, hidden, ACTION_DIM, slots, heads, self.context, nn.Tanh())
-        critic = TaskConditioned(d + ACTION_DIM, hidden, 1, slots, heads, self.context)
+        hidden, d = self.config.hidden, pretraining.CANONICAL_DIM + pretraining.GOAL_DIM
+        actor = TaskConditioned(d, hidden, pretraining.ACTION_DIM, slots, heads, self.context, nn.Tanh())
+        critic = TaskConditioned(d + pretraining.ACTION_DIM, hidden, 1, slots, heads, self.context)
         self.use_networks(actor, critic)
         for net in (self.target_actor, self.target_critic):
             net.context = self.context  # type: ignore[assignment]  # the copies share the context
@@ -135,7 +123,7 @@ class MultiTaskLearner(DDPGLearner):
 
 
 @dataclass(frozen=True)
-class MultiTaskSettings(PretrainingSettings):
+class MultiTaskSettings(pretraining.PretrainingSettings):
     target_slot: str = "new"  # the target's task slot: a new one, or a source's (its id)
     joint: bool = False  # go on training the sources' slots beside the target's
 
@@ -154,23 +142,29 @@ class MultiTaskAgent(LearnerAgent):
     heads = False
     conditioning = ""
 
-    def _buffer(self, spec_steps: int, reward_fn: RewardFn, transitions: int) -> HERBuffer:
+    def _buffer(self, spec_steps: int, reward_fn: pretraining.RewardFn, transitions: int) -> HERBuffer:
         config = self.config
         capacity = min(config.buffer_size, transitions)
         return HERBuffer(
-            CANONICAL_DIM, GOAL_DIM, ACTION_DIM, spec_steps, capacity, reward_fn, config.replay_k
+            pretraining.CANONICAL_DIM,
+            pretraining.GOAL_DIM,
+            pretraining.ACTION_DIM,
+            spec_steps,
+            capacity,
+            reward_fn,
+            config.replay_k,
         )
 
     def fit(self, run: TargetRun) -> list[EvalPoint]:
         started = time.perf_counter()
         task_id, budget, seed, batch = run.task_id, run.budget, run.seed, run.batch_size
         spec = task_spec(task_id)
-        sources = open_sources(self.own.pretraining, task_id, seed)
+        sources = pretraining.open_sources(self.own.pretraining, task_id, seed)
         try:
             cycles = self.own.pretraining.cycles_per_source(self.name, budget)
             names = list(self.own.pretraining.sources)
             slots = len(names) + (1 if self.own.target_slot == "new" else 0)
-            learner = canonical_learner(
+            learner = pretraining.canonical_learner(
                 spec, run.reward, self.config, seed, self.device,
                 learner_class=MultiTaskLearner, slots=slots, heads=self.heads,
             )  # fmt: skip
@@ -181,8 +175,8 @@ class MultiTaskAgent(LearnerAgent):
                 steps = source.spec.max_episode_steps
                 transitions = cycles * budget.episodes_per_cycle * steps
                 learner.add_task(source.id, i, self._buffer(steps, source.reward_fn, transitions))
-            controllers = [CanonicalController(learner, s.spec) for s in sources]
-            rng = explore_rng(seed)
+            controllers = [pretraining.CanonicalController(learner, s.spec) for s in sources]
+            rng = pretraining.explore_rng(seed)
             learner.trained = names
             updates = 0
             for _ in range(cycles):
@@ -196,26 +190,22 @@ class MultiTaskAgent(LearnerAgent):
             for source, controller in zip(sources, controllers, strict=True):
                 learner.select(source.id)
                 success[source.id] = source.success(controller, budget.test_episodes)
+            done = pretraining.record(self.own.pretraining, budget, sources, updates, started, success)
             self.info = {
-                "pretraining": pretraining_info(
-                    self.own.pretraining,
-                    budget,
-                    sources,
-                    updates,
-                    started,
-                    success,
-                    method=f"joint multi-task DDPG+HER ({self.conditioning})",
-                    target_slot=self.own.target_slot,
-                    joint=self.own.joint,
-                    batch_per_update=f"{batch} samples of each of {len(names)} source(s)",
-                )  # fmt: skip
+                "pretraining": done
+                | {
+                    "method": f"joint multi-task DDPG+HER ({self.conditioning})",
+                    "target_slot": self.own.target_slot,
+                    "joint": self.own.joint,
+                    "batch_per_update": f"{batch} samples of each of {len(names)} source(s)",
+                }
             }
             for source in sources:
                 source.close()
             sources = []
             learner.select(task_id)
             learner.trained = [task_id, *names] if self.own.joint else [task_id]
-            return train_target(learner, run)
+            return pretraining.train_target(learner, run)
         finally:
             for source in sources:
                 source.close()

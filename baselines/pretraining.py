@@ -236,22 +236,19 @@ def train_target(learner: DDPGLearner, run: TargetRun) -> list[EvalPoint]:
     ``ddpg_her``), checkpointed and resumable like every run."""
     spec = task_spec(run.task_id)
     controller = CanonicalController(learner, spec)
-    return train_loop(
-        run.env, run.eval_env, Composer(spec), controller, run.budget, run.seed, run.batch_size, run.on_epoch,
-        run.checkpoint,
-    )  # fmt: skip
+    return train_loop(run, Composer(spec), controller)
 
 
-def pretraining_info(
+def record(
     pretraining: Pretraining,
     budget: Budget,
     sources: list[SourceTask],
     updates: int,
     started: float,
     success: dict[str, float],
-    **extra: Any,
 ) -> dict[str, Any]:
-    """What ``run_info()["pretraining"]`` records (the budget the report states)."""
+    """What ``run_info()["pretraining"]`` records (the budget the report states); each agent adds
+    what its method did."""
     return {
         "sources": list(pretraining.sources),
         "pretrain_epochs": pretraining.epochs,
@@ -261,5 +258,4 @@ def pretraining_info(
         "updates": updates,
         "wall_s": round(time.perf_counter() - started, 3),
         "source_success": success,
-        **extra,
     }

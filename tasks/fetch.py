@@ -17,24 +17,15 @@ import numpy as np
 
 from modbench.core.spec import ALL_FEATURES, ARM_FEATURES, TaskSpec
 from modbench.core.task import GoalTask, Observation
-from modbench.tasks.catalog import default_modules
+from modbench.tasks.catalog import catalog_spec
 
 
 def _spec(name: str, raw_id: str, with_object: bool, text: str) -> TaskSpec:
-    task_id = f"modbench/Fetch{name}-v0"
-    modules, edges = default_modules(task_id)
-    return TaskSpec(
-        id=task_id,
-        simulator="gymnasium-robotics",
-        robot="fetch",
-        max_episode_steps=50,
-        features=ALL_FEATURES if with_object else ARM_FEATURES,
-        distance_threshold=0.05,
-        modules=modules,
-        edges=edges,
-        description=text,
-        reference_env=raw_id,
-    )
+    return catalog_spec(
+        f"modbench/Fetch{name}-v0", simulator="gymnasium-robotics", robot="fetch", max_episode_steps=50,
+        features=ALL_FEATURES if with_object else ARM_FEATURES, distance_threshold=0.05,
+        description=text, reference_env=raw_id,
+    )  # fmt: skip
 
 
 FETCH_TASKS: dict[str, TaskSpec] = {

@@ -52,7 +52,7 @@ from modbench.core.errors import SpecError
 from modbench.core.features import CanonicalFrame
 from modbench.core.spec import ALL_FEATURES, ARM_FEATURES, TaskSpec
 from modbench.core.task import GoalTask, Observation
-from modbench.tasks.catalog import default_modules
+from modbench.tasks.catalog import catalog_spec
 
 FRAME = CanonicalFrame(((0.0, 1.0, 0.0), (-1.0, 0.0, 0.0), (0.0, 0.0, 1.0)), (0.0, 0.65, 0.0))
 #: Meta-World's gripper opening (observation[3]) is the claws' distance over 0.1 m; each canonical
@@ -86,21 +86,13 @@ _VARIANTS: dict[str, _Variant] = {
 
 
 def _spec(name: str, v: _Variant) -> TaskSpec:
-    task_id = f"modbench/MetaWorld{name}-v0"
-    modules, edges = default_modules(task_id)
-    return TaskSpec(
-        id=task_id,
-        simulator="metaworld",
-        robot="sawyer",
-        max_episode_steps=v.episode_steps,
+    return catalog_spec(
+        f"modbench/MetaWorld{name}-v0", simulator="metaworld", robot="sawyer",
+        max_episode_steps=v.episode_steps, distance_threshold=v.threshold,
         features=ALL_FEATURES if v.with_object else ARM_FEATURES,
-        distance_threshold=v.threshold,
-        modules=modules,
-        edges=edges,
-        description=f"{v.text} (Meta-World {v.env_name})",
-        reference_env="Meta-World/MT1",
+        description=f"{v.text} (Meta-World {v.env_name})", reference_env="Meta-World/MT1",
         reference_kwargs={"env_name": v.env_name, "max_episode_steps": v.episode_steps},
-    )
+    )  # fmt: skip
 
 
 METAWORLD_TASKS: dict[str, TaskSpec] = {name: _spec(name, v) for name, v in _VARIANTS.items()}

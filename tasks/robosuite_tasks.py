@@ -43,7 +43,7 @@ import numpy as np
 from modbench.core.features import CanonicalFrame
 from modbench.core.spec import ALL_FEATURES, ARM_FEATURES, TaskSpec
 from modbench.core.task import GoalTask, Observation
-from modbench.tasks.catalog import default_modules
+from modbench.tasks.catalog import catalog_spec
 
 FRAME = CanonicalFrame(((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0)), (0.0, 0.0, 0.8))
 TABLE_TOP = 0.8
@@ -132,21 +132,13 @@ for _scene in ("Lift", "Stack"):
 
 
 def _spec(name: str, v: _Variant) -> TaskSpec:
-    task_id = f"modbench/Robosuite{name}-v0"
-    modules, edges = default_modules(task_id)
-    return TaskSpec(
-        id=task_id,
-        simulator="robosuite",
-        robot="panda",
-        max_episode_steps=v.episode_steps,
-        features=ALL_FEATURES if v.with_object else ARM_FEATURES,
-        distance_threshold=0.05,
-        modules=modules,
-        edges=edges,
+    features = ALL_FEATURES if v.with_object else ARM_FEATURES
+    return catalog_spec(
+        f"modbench/Robosuite{name}-v0", simulator="robosuite", robot="panda", features=features,
+        max_episode_steps=v.episode_steps, distance_threshold=0.05,
         description=f"{v.text} (robosuite {v.scene} scene, Panda, OSC_POSITION)",
-        reference_env=f"robosuite-raw/{v.scene}-v0",
-        reference_kwargs={"max_episode_steps": v.episode_steps},
-    )
+        reference_env=f"robosuite-raw/{v.scene}-v0", reference_kwargs={"max_episode_steps": v.episode_steps},
+    )  # fmt: skip
 
 
 ROBOSUITE_TASKS: dict[str, TaskSpec] = {name: _spec(name, v) for name, v in _VARIANTS.items()}

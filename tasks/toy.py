@@ -14,7 +14,7 @@ import numpy as np
 
 from modbench.core.spec import TaskSpec
 from modbench.core.task import GoalTask, Observation
-from modbench.tasks.catalog import default_modules
+from modbench.tasks.catalog import catalog_spec
 
 MAX_STEP = 0.04
 CONTACT = 0.05
@@ -26,11 +26,10 @@ _PUSH_FEATURES = ("ee_pos", "object_pos", "object_rel_pos", "object_velp", "ee_v
 
 
 def _spec(name: str, features: tuple[str, ...], text: str) -> TaskSpec:
-    task_id = f"modbench/Toy{name}-v0"
-    modules, edges = default_modules(task_id)  # decompositions.toml; reach_object's hand-over: CONTACT + 0.01
-    return TaskSpec(
-        id=task_id, simulator="toy", robot="point", max_episode_steps=50, features=features,
-        distance_threshold=0.05, modules=modules, edges=edges, description=text,
+    # reach_object's hand-over in decompositions.toml: CONTACT + 0.01
+    return catalog_spec(
+        f"modbench/Toy{name}-v0", simulator="toy", robot="point", max_episode_steps=50, features=features,
+        distance_threshold=0.05, description=text,
     )  # fmt: skip
 
 

@@ -26,6 +26,14 @@ Interval = tuple[float, float, float]  # (value, low, high)
 NAN = float("nan")
 
 
+def _runs(values: np.ndarray, caller: str, where: str = "") -> np.ndarray:
+    """``values`` as a flat float64 array of at least one value (``caller`` names who asked)."""
+    runs = np.asarray(values, dtype=np.float64).reshape(-1)
+    if runs.size == 0:
+        raise ValueError(f"{caller} needs at least one value{where}")
+    return runs
+
+
 def interval_label(n: int, n_other: int | None = None) -> str:
     """What ``seed_interval`` (``n`` seeds) or ``two_sample_interval`` (``n`` against ``n_other``)
     gives: ``"1 seed: no interval"``, ``"range (n=k)"`` or ``"95% CI (n=k)"`` (two samples:
@@ -40,9 +48,7 @@ def interval_label(n: int, n_other: int | None = None) -> str:
 def seed_interval(values: np.ndarray, seed: int = 0) -> Interval:
     """Mean of ``values`` (shape ``(n_runs,)``) and its interval, of the kind ``interval_label``
     names: none (NaN) from 1 seed, the min-max range from 2-4, ``bootstrap_ci`` from 5."""
-    values = np.asarray(values, dtype=np.float64).reshape(-1)
-    if values.size == 0:
-        raise ValueError("seed_interval needs at least one value")
+    values = _runs(values, "seed_interval")
     mean = float(values.mean())
     if values.size == 1:
         return mean, NAN, NAN
@@ -59,10 +65,7 @@ def two_sample_interval(
     undefined (NaN); from 2-4 seeds on the smaller side the range of ``statistic`` over single-seed
     comparisons ``(a[i], b[j])`` (the resamples at the extremes; NaN comparisons left out); from 5
     ``bootstrap_two_sample_ci``."""
-    a = np.asarray(a, dtype=np.float64).reshape(-1)
-    b = np.asarray(b, dtype=np.float64).reshape(-1)
-    if a.size == 0 or b.size == 0:
-        raise ValueError("two_sample_interval needs at least one value on each side")
+    a, b = (_runs(x, "two_sample_interval", " on each side") for x in (a, b))
     point = float(statistic(a, b))
     if not np.isfinite(point) or min(a.size, b.size) == 1:
         return point, NAN, NAN
@@ -84,9 +87,7 @@ def bootstrap_ci(
     With one run the interval is the single value (no spread can be estimated from one seed).
     Returns ``(mean, low, high)``. Metric tables use ``seed_interval``, which calls this from 5 seeds.
     """
-    values = np.asarray(values, dtype=np.float64).reshape(-1)
-    if values.size == 0:
-        raise ValueError("bootstrap_ci needs at least one value")
+    values = _runs(values, "bootstrap_ci")
     mean = float(values.mean())
     if values.size == 1:
         return mean, mean, mean
@@ -119,10 +120,7 @@ def bootstrap_two_sample_ci(
     With one value on both sides the interval is the point. NaN resamples (a ratio over 0) are
     left out of the interval; if all are NaN the interval is NaN. Returns ``(point, low, high)``.
     """
-    a = np.asarray(a, dtype=np.float64).reshape(-1)
-    b = np.asarray(b, dtype=np.float64).reshape(-1)
-    if a.size == 0 or b.size == 0:
-        raise ValueError("bootstrap_two_sample_ci needs at least one value on each side")
+    a, b = (_runs(x, "bootstrap_two_sample_ci", " on each side") for x in (a, b))
     point = float(statistic(a, b))
     if a.size == 1 and b.size == 1:
         return point, point, point

@@ -3,9 +3,10 @@
 from __future__ import annotations
 
 import argparse
+import inspect
 import json
 import os
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import TYPE_CHECKING, Any, NoReturn
 
 from modbench.core.errors import ModbenchError
@@ -22,6 +23,18 @@ class Parser(argparse.ArgumentParser):
 
     def error(self, message: str) -> NoReturn:
         self.exit(EXIT_USAGE, f"{self.prog}: error: {message} (see '{self.prog} --help')\n")
+
+
+def add_command(sub: Any, name: str, func: Callable[[argparse.Namespace], int]) -> Parser:
+    """The sub-command ``name`` of the subparsers ``sub``, run as ``func(args)``. Its help is
+    ``func``'s docstring: the first paragraph is its line in the command list, the rest what its
+    own ``--help`` says."""
+    paragraphs = [" ".join(p.split()) for p in (inspect.getdoc(func) or "").split("\n\n")]
+    if not paragraphs[0]:
+        raise TypeError(f"command {name!r}: {func.__name__} has no docstring to take its help from")
+    parser: Parser = sub.add_parser(name, help=paragraphs[0], description=" ".join(paragraphs[1:]) or None)
+    parser.set_defaults(func=func)
+    return parser
 
 
 def positive(value: str) -> int:

@@ -9,6 +9,7 @@ from typing import TYPE_CHECKING, Any
 
 from modbench.cli.args import (
     Parser,
+    add_command,
     positive,
 )
 from modbench.core.errors import ModbenchError
@@ -19,6 +20,7 @@ if TYPE_CHECKING:
 
 
 def cmd_fidelity(args: argparse.Namespace) -> int:
+    """compare ddpg_her with SB3 DDPG+HER over the run directories in a folder"""
     from modbench.dev.fidelity import markdown, write_summary
 
     root = Path(args.folder)
@@ -30,6 +32,7 @@ def cmd_fidelity(args: argparse.Namespace) -> int:
 
 
 def cmd_perf_adapters(args: argparse.Namespace) -> int:
+    """steps/s of each adapter vs the raw simulator env it wraps"""
     from tqdm import tqdm
 
     from modbench.core.registry import task_ids
@@ -53,6 +56,7 @@ def cmd_perf_adapters(args: argparse.Namespace) -> int:
 
 
 def cmd_perf_learner(args: argparse.Namespace) -> int:
+    """learner update vs its arithmetic floor; a thesis epoch per phase; training loop vs SB3; memory"""
     import torch
 
     from modbench.dev.learner_perf import learner_report
@@ -64,6 +68,7 @@ def cmd_perf_learner(args: argparse.Namespace) -> int:
 
 
 def cmd_perf_runner(args: argparse.Namespace) -> int:
+    """wall time of a profile with 1 and with N local workers"""
     from modbench.dev.perf import runner_speedup
 
     seconds = runner_speedup(args.profile, (1, args.workers))
@@ -78,26 +83,19 @@ def cmd_perf_runner(args: argparse.Namespace) -> int:
 
 def add_parsers(sub: Any) -> None:
     """Add the fidelity, perf commands to the subparsers ``sub``."""
-    p = sub.add_parser(
-        "fidelity", help="compare ddpg_her with SB3 DDPG+HER over the run directories in a folder"
-    )
+    p = add_command(sub, "fidelity", cmd_fidelity)
     p.add_argument("folder", help="folder of run directories written by 'modbench train'")
-    p.set_defaults(func=cmd_fidelity)
 
     perf = sub.add_parser("perf", help="speed measurements, printed side by side in one run")
     perf_sub = perf.add_subparsers(dest="what", required=True, metavar="WHAT", parser_class=Parser)
-    p = perf_sub.add_parser("adapters", help="steps/s of each adapter vs the raw simulator env it wraps")
+    p = add_command(perf_sub, "adapters", cmd_perf_adapters)
     p.add_argument(
         "--task", action="append", help="task id (repeatable; default: every adapter with a raw env)"
     )
     p.add_argument("--steps", type=int, default=4000, help="steps per env and task (default 4000)")
     p.add_argument("--chunks", type=int, default=10, help="alternating chunks the steps are split into")
     p.add_argument("--min-ratio", type=float, default=0.95, help="fail below this adapter/raw ratio")
-    p.set_defaults(func=cmd_perf_adapters)
-    p = perf_sub.add_parser(
-        "learner",
-        help="learner update vs its arithmetic floor; a thesis epoch per phase; training loop vs SB3; memory",
-    )
+    p = add_command(perf_sub, "learner", cmd_perf_learner)
     p.add_argument("--task", default="modbench/FetchPush-v0", help="task of the training-loop comparison")
     p.add_argument("--calls", type=positive, default=400, help="updates timed per candidate (default 400)")
     p.add_argument("--cycles", type=positive, default=5, help="cycles per training-loop round (default 5)")
@@ -107,9 +105,7 @@ def add_parsers(sub: Any) -> None:
         help="cycles the per-phase breakdown is measured over, then scaled to a thesis epoch (default 5)",
     )  # fmt: skip
     p.add_argument("--threads", type=positive, default=1, help="torch threads (default 1)")
-    p.set_defaults(func=cmd_perf_learner)
-    p = perf_sub.add_parser("runner", help="wall time of a profile with 1 and with N local workers")
+    p = add_command(perf_sub, "runner", cmd_perf_runner)
     p.add_argument("--profile", default="ci", help="matrix profile to time (default ci)")
     p.add_argument("--workers", type=positive, default=2, help="the N of the comparison (default 2)")
     p.add_argument("--min-speedup", type=float, default=1.8, help="fail below this speed-up (default 1.8)")
-    p.set_defaults(func=cmd_perf_runner)

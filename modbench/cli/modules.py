@@ -12,6 +12,7 @@ import numpy as np
 
 from modbench.cli.args import (
     Parser,
+    add_command,
     non_negative,
     positive,
     print_table,
@@ -31,6 +32,7 @@ def _repository(args: argparse.Namespace) -> ModuleRepository:
 
 
 def cmd_repo_ls(args: argparse.Namespace) -> int:
+    """list the stored modules with their descriptors"""
     from modbench.mddpg.repository import RepositoryError
 
     repository = _repository(args)
@@ -56,6 +58,7 @@ def cmd_repo_ls(args: argparse.Namespace) -> int:
 
 
 def cmd_repo_show(args: argparse.Namespace) -> int:
+    """print one module's descriptor and verify its weights"""
     repository = _repository(args)
     stored = repository.load(args.id)  # checks files and the weights' sha256
     print(json.dumps(stored.descriptor.to_json(), indent=2, sort_keys=True))
@@ -67,6 +70,7 @@ def cmd_repo_show(args: argparse.Namespace) -> int:
 
 
 def cmd_repo_rm(args: argparse.Namespace) -> int:
+    """remove one module"""
     repository = _repository(args)
     repository.remove(args.id)
     print(f"removed {args.id} from {repository.root}")
@@ -74,6 +78,7 @@ def cmd_repo_rm(args: argparse.Namespace) -> int:
 
 
 def cmd_similarity(args: argparse.Namespace) -> int:
+    """rank the stored modules for each module of a task"""
     from modbench.core.features import FeatureLayout
     from modbench.mddpg.similarity import probe_success, probed_ranking, rank
 
@@ -113,18 +118,13 @@ def add_parsers(sub: Any) -> None:
     """Add the repo, similarity commands to the subparsers ``sub``."""
     repo = sub.add_parser("repo", help="the module repository: list, show, remove trained modules")
     repo_sub = repo.add_subparsers(dest="what", required=True, metavar="WHAT", parser_class=Parser)
-    for name, helptext, func in (
-        ("ls", "list the stored modules with their descriptors", cmd_repo_ls),
-        ("show", "print one module's descriptor and verify its weights", cmd_repo_show),
-        ("rm", "remove one module", cmd_repo_rm),
-    ):
-        p = repo_sub.add_parser(name, help=helptext)
+    for name, func in (("ls", cmd_repo_ls), ("show", cmd_repo_show), ("rm", cmd_repo_rm)):
+        p = add_command(repo_sub, name, func)
         if name != "ls":
             p.add_argument("id", help="module id, as 'modbench repo ls' prints it")
         p.add_argument("--repo", help="repository folder (default: the one shipped with modbench)")
-        p.set_defaults(func=func)
 
-    p = sub.add_parser("similarity", help="rank the stored modules for each module of a task")
+    p = add_command(sub, "similarity", cmd_similarity)
     p.add_argument("task", help="task id, e.g. modbench/FetchPush-v0")
     p.add_argument("--repo", help="repository folder (default: the one shipped with modbench)")
     p.add_argument(
@@ -135,4 +135,3 @@ def add_parsers(sub: Any) -> None:
         "--hidden", type=positive, nargs="+", default=[256, 256, 256],
         help="hidden layer sizes of the target agent (default 256 256 256, the thesis')",
     )  # fmt: skip
-    p.set_defaults(func=cmd_similarity)

@@ -8,6 +8,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from modbench.cli.args import (
+    add_command,
     add_runner_arguments,
     print_table,
 )
@@ -19,6 +20,14 @@ from modbench.cli.runs import run_with_progress
 
 
 def cmd_report(args: argparse.Namespace) -> int:
+    """write report.html, report.pdf and metrics.json for a results folder
+
+    Compute the transfer metrics (jumpstart, asymptotic performance, area under the success curve,
+    transfer ratio, forward transfer, time to 60% success and its reduction, per task and per module, with
+    95% bootstrap intervals over seeds; IQM and probability of improvement across scenarios) and render
+    them, with the learning curves, the thesis' claims and the provenance, into one self-contained HTML
+    file and the same content as PDF.
+    """
     from modbench.reporting.build import build_report
 
     outputs = build_report(Path(args.results), Path(args.out) if args.out else None)
@@ -27,6 +36,13 @@ def cmd_report(args: argparse.Namespace) -> int:
 
 
 def cmd_regress(args: argparse.Namespace) -> int:
+    """CI gate: run (or reuse) a profile and compare its transfer metrics with a reference
+
+    Run the profile's matrix (finished runs are reused), compute its transfer metrics and compare each
+    with the committed reference: a metric regresses when it falls below the reference value by more than
+    the tolerance taken from the reference's interval (at least 0.05, or 10% for the transfer ratio).
+    Exits 1 on a regression or a missing run.
+    """
     from modbench.analysis.regress import compare, read_reference, reference_document
     from modbench.analysis.results import load_result_set
     from modbench.analysis.rows import metric_rows
@@ -83,27 +99,11 @@ def cmd_regress(args: argparse.Namespace) -> int:
 
 def add_parsers(sub: Any) -> None:
     """Add the report, regress commands to the subparsers ``sub``."""
-    p = sub.add_parser(
-        "report",
-        help="write report.html, report.pdf and metrics.json for a results folder",
-        description="Compute the transfer metrics (jumpstart, asymptotic performance, area under the "
-        "success curve, transfer ratio, forward transfer, time to 60% success and its reduction, "
-        "per task and per module, with 95% bootstrap intervals over seeds; IQM and probability of "
-        "improvement across scenarios) and render them, with the learning curves, the thesis' claims "
-        "and the provenance, into one self-contained HTML file and the same content as PDF.",
-    )
+    p = add_command(sub, "report", cmd_report)
     p.add_argument("results", help="results folder written by 'modbench run' (e.g. results/smoke)")
     p.add_argument("--out", help="folder of the report files (default: the results folder)")
-    p.set_defaults(func=cmd_report)
 
-    p = sub.add_parser(
-        "regress",
-        help="CI gate: run (or reuse) a profile and compare its transfer metrics with a reference",
-        description="Run the profile's matrix (finished runs are reused), compute its transfer metrics "
-        "and compare each with the committed reference: a metric regresses when it falls below the "
-        "reference value by more than the tolerance taken from the reference's interval "
-        "(at least 0.05, or 10% for the transfer ratio). Exits 1 on a regression or a missing run.",
-    )
+    p = add_command(sub, "regress", cmd_regress)
     p.add_argument("--profile", default="ci", help="matrix profile or file (default ci)")
     p.add_argument("--reference", required=True, help="reference JSON, e.g. reports/reference/gate/ci.json")
     p.add_argument(
@@ -122,4 +122,3 @@ def add_parsers(sub: Any) -> None:
         help="run every mddpg arm with transfer none and no sources (the gate must then fail)",
     )  # fmt: skip
     add_runner_arguments(p)
-    p.set_defaults(func=cmd_regress)

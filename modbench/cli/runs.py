@@ -10,6 +10,7 @@ from typing import TYPE_CHECKING, Any
 
 from modbench.cli.args import (
     add_budget_arguments,
+    add_command,
     add_runner_arguments,
     budget_fields,
     budget_from,
@@ -50,6 +51,11 @@ def _train_with_bar(spec: RunSpec, out: Path) -> list[dict[str, Any]]:
 
 
 def cmd_train(args: argparse.Namespace) -> int:
+    """train one agent on one task and write its run directory
+
+    Train one agent on one task with the thesis' epoch structure; writes config.json, provenance.json and
+    curve.csv (one row per epoch; epoch 0 is before training) to --out.
+    """
     import torch
 
     torch.set_num_threads(args.threads)
@@ -119,6 +125,11 @@ def run_with_progress(matrix: Matrix, results: Path, args: argparse.Namespace) -
 
 
 def cmd_run(args: argparse.Namespace) -> int:
+    """run a matrix (agents x scenarios x seeds) or a profile; finished runs are skipped
+
+    Run every run of a matrix file or shipped profile (smoke, ...) that is not finished yet, in a pool of
+    worker processes; each run gets its own directory under --results.
+    """
     from modbench.experiments.matrix import load_matrix, scenario_matrix
 
     budget = budget_fields(args)
@@ -198,12 +209,7 @@ def _print_jumpstart(results_root: Path) -> None:
 
 def add_parsers(sub: Any) -> None:
     """Add the train, run commands to the subparsers ``sub``."""
-    p = sub.add_parser(
-        "train",
-        help="train one agent on one task and write its run directory",
-        description="Train one agent on one task with the thesis' epoch structure; writes config.json, "
-        "provenance.json and curve.csv (one row per epoch; epoch 0 is before training) to --out.",
-    )
+    p = add_command(sub, "train", cmd_train)
     p.add_argument("--agent", required=True, help="agent name, e.g. ddpg_her")
     p.add_argument("--task", required=True, help="task id, e.g. modbench/FetchReach-v0")
     p.add_argument("--seed", type=seed_number, default=0, help="seed (default 0)")
@@ -213,14 +219,8 @@ def add_parsers(sub: Any) -> None:
         "--set", action="append", default=[], metavar="KEY=VALUE",
         help="agent setting, e.g. --set lr_actor=0.0005 (repeatable)",
     )  # fmt: skip
-    p.set_defaults(func=cmd_train)
 
-    p = sub.add_parser(
-        "run",
-        help="run a matrix (agents x scenarios x seeds) or a profile; finished runs are skipped",
-        description="Run every run of a matrix file or shipped profile (smoke, ...) that is not finished "
-        "yet, in a pool of worker processes; each run gets its own directory under --results.",
-    )
+    p = add_command(sub, "run", cmd_run)
     p.add_argument(
         "matrix", nargs="?", help="matrix TOML file, or a profile name (see modbench/experiments/profiles)"
     )
@@ -241,4 +241,3 @@ def add_parsers(sub: Any) -> None:
     add_runner_arguments(p)
     budget = p.add_argument_group("budget (with --scenario; a matrix file has its own [budget])")
     add_budget_arguments(budget)
-    p.set_defaults(func=cmd_run)

@@ -7,6 +7,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from modbench.cli.args import (
+    add_command,
     print_table,
 )
 from modbench.core.registry import task_spec
@@ -16,6 +17,7 @@ if TYPE_CHECKING:
 
 
 def cmd_tasks(args: argparse.Namespace) -> int:
+    """list every registered task with its simulator and modules"""
     from modbench.core.decompose import shipped
     from modbench.core.registry import task_ids
 
@@ -57,6 +59,7 @@ def _type_name(hint: Any) -> str:
 
 
 def cmd_agents(args: argparse.Namespace) -> int:
+    """list every agent with its settings (type, default), for --set and a matrix's settings"""
     import dataclasses
     import typing
 
@@ -100,6 +103,13 @@ def _module_line(module: ModuleSpec, successor: str | None) -> str:
 
 
 def cmd_decompositions(args: argparse.Namespace) -> int:
+    """list each task's decompositions (its modules, sub-goals and hand-overs), or check a file
+
+    List the named decompositions of a task (or of every task): each module's sub-goal, success threshold
+    and hand-over. An arm picks one with the agent setting decomposition (--set decomposition=behind, or a
+    file: decomposition=my.toml or my.toml:NAME). With --file, read and check a decomposition file of your
+    own against the tasks it names.
+    """
     from modbench.core.decompose import load_decompositions, shipped
     from modbench.core.registry import task_ids
 
@@ -123,6 +133,7 @@ def cmd_decompositions(args: argparse.Namespace) -> int:
 
 
 def cmd_check(args: argparse.Namespace) -> int:
+    """run check_task on a task and print each check's result"""
     from modbench.core.checks import check_task
 
     spec = task_spec(args.task)  # unknown ids fail here, before any simulator is loaded
@@ -136,6 +147,7 @@ def cmd_check(args: argparse.Namespace) -> int:
 
 
 def cmd_scenarios(args: argparse.Namespace) -> int:
+    """list the transfer scenarios (thesis Scenarios 1 and 2, ...), or check a file of yours"""
     from modbench.experiments.scenarios import load_scenarios
 
     found = load_scenarios(Path(args.file)) if args.file else load_scenarios()
@@ -153,37 +165,19 @@ def cmd_scenarios(args: argparse.Namespace) -> int:
 
 def add_parsers(sub: Any) -> None:
     """Add the tasks, decompositions, check, scenarios commands to the subparsers ``sub``."""
-    p = sub.add_parser("tasks", help="list every registered task with its simulator and modules")
-    p.set_defaults(func=cmd_tasks)
+    add_command(sub, "tasks", cmd_tasks)
 
-    p = sub.add_parser(
-        "agents",
-        help="list every agent with its settings (type, default), for --set and a matrix's settings",
-    )
-    p.set_defaults(func=cmd_agents)
+    add_command(sub, "agents", cmd_agents)
 
-    p = sub.add_parser(
-        "decompositions",
-        help="list each task's decompositions (its modules, sub-goals and hand-overs), or check a file",
-        description="List the named decompositions of a task (or of every task): each module's sub-goal, "
-        "success threshold and hand-over. An arm picks one with the agent setting decomposition "
-        "(--set decomposition=behind, or a file: decomposition=my.toml or my.toml:NAME). With --file, "
-        "read and check a decomposition file of your own against the tasks it names.",
-    )
+    p = add_command(sub, "decompositions", cmd_decompositions)
     p.add_argument("task", nargs="?", help="a task id (default: every task)")
     p.add_argument("--file", help="a decomposition file (TOML) to check and list instead of the shipped ones")
-    p.set_defaults(func=cmd_decompositions)
 
-    p = sub.add_parser("check", help="run check_task on a task and print each check's result")
+    p = add_command(sub, "check", cmd_check)
     p.add_argument("task", help="task id, e.g. modbench/FetchPush-v0 (see 'modbench tasks')")
     p.add_argument("--seed", type=int, default=0, help="seed of the checks' episodes (default 0)")
-    p.set_defaults(func=cmd_check)
 
-    p = sub.add_parser(
-        "scenarios",
-        help="list the transfer scenarios (thesis Scenarios 1 and 2, ...), or check a file of yours",
-    )
+    p = add_command(sub, "scenarios", cmd_scenarios)
     p.add_argument(
         "--file", help="a scenario file of yours (README: Scenarios of your own): list and check it"
     )
-    p.set_defaults(func=cmd_scenarios)

@@ -60,13 +60,15 @@ class RunSpec:
 
 @dataclass(frozen=True)
 class Matrix:
-    name: str
+    """Scenarios x their arms x seeds, each run at the matrix's budget unless its arm has its own."""
+
+    name: str  # the default results folder is results/NAME
     description: str
     scenarios: tuple[Scenario, ...]
-    seeds: tuple[int, ...]
+    seeds: tuple[int, ...]  # every arm runs once per seed
     budget: Budget
-    arms: tuple[str, ...] | None = None
-    settings: dict[str, Any] = field(default_factory=dict, hash=False)
+    arms: tuple[str, ...] | None = None  # which arms of the scenarios run, in this order (None: all)
+    settings: dict[str, Any] = field(default_factory=dict, hash=False)  # merged into every arm's settings
     arm_budgets: dict[str, Budget] = field(default_factory=dict, hash=False)  # arm name -> its own budget
 
     def budget_of(self, arm: str) -> Budget:

@@ -34,20 +34,20 @@ from modbench.learn.replay import Batch, HERBuffer, RewardFn, Segment
 class DDPGConfig:
     """Hyper-parameters; defaults are OpenAI baselines HER's (``baselines/her/experiment/config.py``)."""
 
-    hidden: tuple[int, ...] = (256, 256, 256)
-    lr_actor: float = 1e-3
+    hidden: tuple[int, ...] = (256, 256, 256)  # hidden layer sizes of actor and critic
+    lr_actor: float = 1e-3  # Adam learning rates
     lr_critic: float = 1e-3
-    polyak: float = 0.95
-    action_l2: float = 1.0
-    clip_obs: float = 200.0
-    norm_eps: float = 0.01
-    norm_clip: float = 5.0
-    batch_size: int = 256
-    buffer_size: int = 1_000_000
-    replay_k: int = 4
-    random_eps: float = 0.3
-    noise_eps: float = 0.2
-    max_u: float = 1.0
+    polyak: float = 0.95  # target <- polyak * target + (1 - polyak) * main, after each cycle
+    action_l2: float = 1.0  # weight of the actor's penalty on the squared (max_u-scaled) action
+    clip_obs: float = 200.0  # observations and goals are clipped to +-clip_obs before normalizing
+    norm_eps: float = 0.01  # the normalizer's smallest standard deviation
+    norm_clip: float = 5.0  # normalized inputs are clipped to +-norm_clip
+    batch_size: int = 256  # samples per update (times the budget's workers_equivalent)
+    buffer_size: int = 1_000_000  # replay capacity, in transitions
+    replay_k: int = 4  # HER: relabelled goals per real one (future strategy, p = 1 - 1/(1+k))
+    random_eps: float = 0.3  # exploration: chance of a uniformly random action ...
+    noise_eps: float = 0.2  # ... else Gaussian noise of this std (times max_u) on the policy's action
+    max_u: float = 1.0  # the action bound
     gamma: float | None = None  # None: 1 - 1/T for episode length T
 
     def __post_init__(self) -> None:

@@ -89,10 +89,12 @@ def save_policy(path: Path, spec: TaskSpec, observe: str, policies: list[Policy]
 
 @dataclass(frozen=True)
 class SavedPolicy:
-    task: str
-    decomposition: str
-    observe: str
-    policies: tuple[Policy, ...]
+    """A run's final policy as ``load_policy`` reads it back."""
+
+    task: str  # the task id it was trained on
+    decomposition: str  # the name of the task's decomposition the modules come from
+    observe: str  # one of OBSERVERS
+    policies: tuple[Policy, ...]  # one per learner: the whole task's, or one per module in graph order
 
 
 def load_policy(path: Path, spec: TaskSpec) -> SavedPolicy:

@@ -60,16 +60,14 @@ def physical_memory() -> int | None:
 
 
 class HERBuffer:
+    """Whole episodes (or segments) of at most ``max_length`` steps, up to ``capacity_transitions``
+    transitions, oldest overwritten first; batches are relabelled with the future strategy, a
+    goal replaced with probability ``1 - 1/(1 + replay_k)``, and rewarded by ``reward_fn``."""
+
     def __init__(
-        self,
-        obs_dim: int,
-        goal_dim: int,
-        action_dim: int,
-        max_length: int,
-        capacity_transitions: int,
-        reward_fn: RewardFn,
-        replay_k: int = 4,
-    ) -> None:
+        self, obs_dim: int, goal_dim: int, action_dim: int, max_length: int, capacity_transitions: int,
+        reward_fn: RewardFn, replay_k: int = 4,
+    ) -> None:  # fmt: skip
         self.max_length = max_length
         self.capacity = max(1, capacity_transitions // max_length)
         self.reward_fn = reward_fn

@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Protocol
 
 import gymnasium
@@ -19,7 +18,7 @@ import numpy as np
 from modbench.core.episodes import Actor, Episode, module_successes, run_episode
 from modbench.core.errors import ModbenchError
 from modbench.core.modules import Composer
-from modbench.learn.agents import Budget, EvalPoint, OnEpoch
+from modbench.learn.agents import EvalPoint, TargetRun
 from modbench.learn.ddpg import DDPGLearner
 from modbench.learn.replay import Segment
 
@@ -115,20 +114,11 @@ def update_learners(learners: list[DDPGLearner], batch_size: int, updates: int, 
     return updates
 
 
-def train_loop(
-    env: gymnasium.Env,
-    eval_env: gymnasium.Env,
-    composer: Composer,
-    controller: Controller,
-    budget: Budget,
-    seed: int,
-    batch_size: int,
-    on_epoch: OnEpoch | None = None,
-    checkpoint: Path | None = None,
-) -> list[EvalPoint]:
-    """Epochs of (collect, store, update, move targets) cycles, each followed by an evaluation.
+def train_loop(run: TargetRun, composer: Composer, controller: Controller) -> list[EvalPoint]:
+    """Epochs of (collect, store, update, move targets) cycles on ``run.env``, each followed by an
+    evaluation on ``run.eval_env``.
 
-    With ``checkpoint`` (a folder), the run's whole state is saved there after every epoch and,
+    With ``run.checkpoint`` (a folder), the run's whole state is saved there after every epoch and,
     if a checkpoint is already there, the run resumes from it and gives the same curve as an
     uninterrupted run (wall seconds aside); the policy of the last epoch is saved there too
     (``modbench.learn.checkpoint.POLICY``), unless an actor is not the plain network a policy file holds.
@@ -136,6 +126,7 @@ def train_loop(
     from modbench.learn.checkpoint import POLICY, load_checkpoint, save_checkpoint
     from modbench.learn.policies import savable, save_policy
 
+    env, eval_env, budget, seed, checkpoint = run.env, run.eval_env, run.budget, run.seed, run.checkpoint
     policies = [learner.policy for learner in controller.learners]
     policies_savable = savable(policies)
     explore_rng = np.random.default_rng(np.random.SeedSequence([seed, 1]))
@@ -148,9 +139,9 @@ def train_loop(
     restored = load_checkpoint(checkpoint, controller.learners, explore_rng, envs) if checkpoint else None
     if restored is not None:
         counters, curve = restored
-        if on_epoch is not None:
+        if run.on_epoch is not None:
             for point in curve:
-                on_epoch(point)
+                run.on_epoch(point)
     start = time.perf_counter() - float(counters["wall_s"])
     env_steps, updates = int(counters["env_steps"]), int(counters["updates"])
 
@@ -160,8 +151,8 @@ def train_loop(
             epoch, env_steps, updates, time.perf_counter() - start, result.success_rate, result.mean_return,
             result.module_success, result.handover_behind,
         )  # fmt: skip
-        if on_epoch is not None:
-            on_epoch(point)
+        if run.on_epoch is not None:
+            run.on_epoch(point)
         curve.append(point)
         if checkpoint is not None:
             state = {"epoch": epoch, "env_steps": env_steps, "updates": updates, "wall_s": point.wall_s}
@@ -187,7 +178,7 @@ def train_loop(
             for learner, segments in zip(controller.learners, stored, strict=True):
                 learner.store(segments)
             updates += update_learners(
-                controller.learners, batch_size, budget.updates_per_cycle, f"epoch {epoch}"
+                controller.learners, run.batch_size, budget.updates_per_cycle, f"epoch {epoch}"
             )
         record(epoch)
         if budget.stops_after(curve):

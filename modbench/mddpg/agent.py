@@ -287,10 +287,7 @@ class MDDPGAgent(LearnerAgent):
         ]
         self._initialize(spec, views, learners)
         frozen = frozenset(spec.module_names.index(name) for name in self.own.frozen)
-        curve = train_loop(
-            run.env, run.eval_env, composer, ModularController(views, learners, frozen), run.budget, run.seed,
-            run.batch_size, run.on_epoch, run.checkpoint,
-        )  # fmt: skip
+        curve = train_loop(run, composer, ModularController(views, learners, frozen))
         if self.own.save_to:
             self._save(spec, views, learners, run.budget, run.seed, curve)
         return curve

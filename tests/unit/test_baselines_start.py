@@ -28,8 +28,10 @@ def _start_of_the_target_phase(name, monkeypatch):
     module = sys.modules[type(agent).__module__]
     seen: dict[str, dict[str, np.ndarray]] = {}
 
+    canonical_learner = pretraining.canonical_learner
+
     def fresh_learner(*args, **kwargs):
-        learner = pretraining.canonical_learner(*args, **kwargs)
+        learner = canonical_learner(*args, **kwargs)
         seen.setdefault("fresh", _snapshot(learner))  # the first learner made: the one that
         return learner  # trains on the sources (mtl) or the source network (finetune)
 
@@ -37,8 +39,8 @@ def _start_of_the_target_phase(name, monkeypatch):
         seen["start"] = _snapshot(learner)
         return []
 
-    monkeypatch.setattr(module, "canonical_learner", fresh_learner)
-    monkeypatch.setattr(module, "train_target", start)
+    monkeypatch.setattr(pretraining, "canonical_learner", fresh_learner)  # what the agents call
+    monkeypatch.setattr(pretraining, "train_target", start)
     if name == "finetune":
         original = module.learner_tensors
 

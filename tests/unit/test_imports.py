@@ -34,10 +34,12 @@ def import_graph() -> dict[str, set[str]]:
                 and (node.module or "").startswith("modbench")
             ):
                 target = node.module or ""
-                imported |= {f"{target}.{a.name}" for a in node.names} & set(modules)
-                while target not in modules and "." in target:
-                    target = target.rsplit(".", 1)[0]
-                imported.add(target)
+                names = {f"{target}.{a.name}" for a in node.names}
+                imported |= names & set(modules)
+                if not names <= set(modules):  # not submodules alone: names defined in target itself
+                    while target not in modules and "." in target:
+                        target = target.rsplit(".", 1)[0]
+                    imported.add(target)
             elif isinstance(node, ast.Import):
                 imported |= {a.name for a in node.names} & set(modules)
         graph[name] = imported & set(modules) - {name, "modbench"}

@@ -67,7 +67,7 @@ def _initialized_learners(monkeypatch, **settings):
 
     seen = {}
 
-    def no_training(env, eval_env, composer, controller, *args):
+    def no_training(run, composer, controller):
         seen.update(zip([v.spec.name for v in controller.views], controller.learners, strict=True))
         return []
 

@@ -14,7 +14,7 @@ from modbench.core.episodes import run_episode
 from modbench.core.modules import Composer
 from modbench.core.registry import make_task, task_spec
 from modbench.experiments.store import POLICY_FILE
-from modbench.learn.agents import Budget
+from modbench.learn.agents import Budget, TargetRun
 from modbench.learn.ddpg import DDPGConfig, DDPGLearner
 from modbench.learn.policies import PolicyController, PolicyFileError, load_policy
 from modbench.learn.training import eval_seed, train_loop
@@ -53,7 +53,8 @@ def trained(request, tmp_path_factory):
     spec = task_spec(TASK)
     env, eval_env = make_task(TASK), make_task(TASK)
     controller = _controller(request.param, spec, env)
-    train_loop(env, eval_env, Composer(spec), controller, TINY, 0, CONFIG.batch_size, None, checkpoint)
+    run = TargetRun(TASK, TINY, 0, env, eval_env, CONFIG.batch_size, None, checkpoint)
+    train_loop(run, Composer(spec), controller)
     return request.param, controller, checkpoint
 
 
