@@ -1,0 +1,218 @@
+"""The report's tables as the template receives them: each arm's metrics, the comparisons, the
+hand-overs, the budgets and the provenance, formatted (values, intervals, censoring marks)."""
+
+from __future__ import annotations
+
+import json
+import math
+import platform
+from typing import Any
+
+from modbench.analysis import metrics
+from modbench.analysis.floor import FLOORS_FILE, Floor
+from modbench.analysis.results import TASK, TWIN_SUFFIX, ArmCurves, ResultSet, ScenarioInfo
+from modbench.analysis.rows import MetricRow, find_row, handover_rows, pair_suffix
+from modbench.analysis.stats import NO_INTERVAL
+
+_AT = f"{metrics.THRESHOLD:.0%}"
+ARM_COLUMNS = (
+    ("asymptotic", "Asymptotic"),
+    ("auc", "Area (AUC)"),
+    ("asymptotic_above_floor", "Asymptotic above floor"),
+    ("auc_above_floor", "AUC above floor"),
+    ("ttt_epochs", f"Epochs to {_AT} (mean of {metrics.TTT_WINDOW} evals; restricted mean)"),
+    ("ttt_epochs_first_crossing", f"Epochs to {_AT} (first crossing; restricted mean)"),
+    ("ttt_km_median_epochs", f"Epochs to {_AT} (Kaplan-Meier median; no interval)"),
+    ("ttt_seed_mean_epochs", f"Epoch the seed-mean curve reaches {_AT} (no interval)"),
+    ("ttt_env_steps", f"Env steps to {_AT} (mean of {metrics.TTT_WINDOW} evals; restricted mean)"),
+)
+COMPARISON_COLUMNS = (
+    ("jumpstart", "Jumpstart"),
+    ("transfer_ratio", "Transfer ratio"),
+    ("forward_transfer", "Forward transfer"),
+    ("ttt_reduction", f"Reduction in epochs to {_AT}"),
+)
+
+
+def fmt(value: float | None, metric: str) -> str:
+    if value is None or not math.isfinite(value):
+        return "—"
+    if metric.startswith("ttt_env_steps"):
+        return f"{value:,.0f}"
+    if metric.startswith("ttt_reduction"):
+        return f"{value:.0%}"
+    if metric.startswith("ttt_"):
+        return f"{value:.1f}"
+    return f"{value:.2f}"
+
+
+def _cell(row: MetricRow | None) -> dict[str, str]:
+    if row is None:
+        return {"value": "", "interval": "", "note": ""}
+    interval = ""
+    if math.isfinite(row.low) and math.isfinite(row.high):
+        interval = f"[{fmt(row.low, row.metric)}, {fmt(row.high, row.metric)}]"
+    value = fmt(row.value, row.metric)
+    if row.n_censored and row.metric in ("ttt_epochs", "ttt_env_steps", "ttt_epochs_first_crossing"):
+        value = f"≥ {value}"  # a restricted mean with censored runs: the mean time is at least this
+    return {"value": value, "interval": interval, "note": row.note}
+
+
+def _table_row(
+    results: ResultSet,
+    arm: ArmCurves,
+    quantity: str,
+    rows: dict[str, MetricRow],
+    columns: list[str],
+    **extra: Any,
+) -> dict[str, Any]:
+    first = next(rows[m] for m in columns if m in rows)
+    return {
+        "arm": arm.arm,
+        "quantity": "task success" if quantity == TASK else f"module {quantity}",
+        "n": f"{first.n_runs} vs {first.n_reference}"
+        if first.against
+        else f"{first.n_runs}/{len(results.expected_seeds) or first.n_runs}",
+        "interval": first.interval_label or NO_INTERVAL,
+        "cells": [_cell(rows.get(m)) for m in columns],
+        **extra,
+    }
+
+
+def metric_tables(results: ResultSet, rows: list[MetricRow], scenario: ScenarioInfo) -> dict[str, Any]:
+    """The scenario's tables: each arm's own metrics, against the reference arm (DDPG+HER unless the
+    scenario names another), against its twin, and the pairs the scenario declares (``compare``)."""
+    own, reference, twin, pairs = [], [], [], []
+    arm_metrics = [m for m, _ in ARM_COLUMNS]
+    comparisons = [m for m, _ in COMPARISON_COLUMNS]
+    twin_metrics = [f"{m}{TWIN_SUFFIX}" for m in comparisons]
+    for arm_name, _ in scenario.arms:
+        arm = results.arm(scenario.name, arm_name)
+        if arm is None:
+            continue
+        for quantity in (TASK, *arm.modules):
+            by_metric = {
+                r.metric: r
+                for r in rows
+                if (r.scenario, r.arm, r.quantity) == (scenario.name, arm_name, quantity)
+            }
+            own.append(
+                _table_row(
+                    results, arm, quantity, by_metric, arm_metrics, reference=arm_name == scenario.reference
+                )
+            )
+            if any(m in by_metric for m in comparisons):
+                reference.append(_table_row(results, arm, quantity, by_metric, comparisons))
+            if any(m in by_metric for m in twin_metrics):
+                against = by_metric[next(m for m in twin_metrics if m in by_metric)].against
+                twin.append(_table_row(results, arm, quantity, by_metric, twin_metrics, twin=against))
+            for against in (b for a, b in scenario.compare if a == arm_name):
+                pair_metrics = [f"{m}{pair_suffix(against)}" for m in comparisons]
+                if any(m in by_metric for m in pair_metrics):
+                    pairs.append(_table_row(results, arm, quantity, by_metric, pair_metrics, twin=against))
+    return {"own": own, "reference": reference, "twin": twin, "pairs": pairs}
+
+
+def floor_text(floor: Floor | None) -> str:
+    if floor is None:
+        return "not measured"
+    if floor.floor is None:
+        return f"not measured ({floor.error})"
+    solved = round(floor.floor * floor.resets)
+    return (
+        f"{floor.floor:.3f}: {solved} of {floor.resets} seeded resets (seed {floor.seed}) already solved "
+        f"before acting (resets for this simulator: {floor.resets}; cached in {FLOORS_FILE})"
+    )
+
+
+def budgets(results: ResultSet, scenario: str, arms: list[str]) -> list[dict[str, str]]:
+    """Per arm: target-task env steps (equal for every arm of a matrix) and source pre-training steps."""
+    out = []
+    for name in arms:
+        arm = results.arm(scenario, name)
+        assert arm is not None
+        pre = sorted(set(arm.pretraining_steps.tolist()))  # one value, or the range across seeds
+        out.append(
+            {
+                "arm": name,
+                "agent": arm.agent,
+                "seeds": ", ".join(map(str, arm.seeds)),
+                "target_steps": f"{arm.env_steps[-1]:,.0f}",
+                "pretraining_steps": "—"
+                if pre == [0]
+                else " to ".join(f"{p:,}" for p in dict.fromkeys((pre[0], pre[-1]))),
+                "wall_s": f"{arm.wall_s.mean():,.0f}",
+            }
+        )
+    return out
+
+
+def _interval_text(stats: tuple[float, float, float]) -> str:
+    value, low, high = stats
+    if not math.isfinite(value):
+        return "—"
+    return (
+        f"{value:.2f}"
+        if not (math.isfinite(low) and math.isfinite(high))
+        else f"{value:.2f} [{low:.2f}, {high:.2f}]"
+    )
+
+
+def handovers(results: ResultSet, rows: list[MetricRow], scenario: str) -> list[dict[str, Any]]:
+    out = []
+    for h in handover_rows(results):
+        if h.scenario != scenario:
+            continue
+        task = find_row(rows, scenario, h.arm, TASK, "asymptotic")
+        handed = h.handover_last[0]
+        given = f"{task.value / handed:.2f}" if task is not None and handed > 0 else "—"
+        cells = [
+            _interval_text(x) for x in (h.handover_first, h.handover_last, h.behind_first, h.behind_last)
+        ]
+        out.append({"arm": h.arm, "module": h.module, "interval": h.interval_label, "cells": [*cells, given]})
+    return out
+
+
+def provenance(results: ResultSet) -> list[tuple[str, str]]:
+    def distinct(values: list[Any]) -> str:
+        shown = list(
+            dict.fromkeys(json.dumps(v, sort_keys=True) if isinstance(v, dict) else str(v) for v in values)
+        )
+        return "; ".join(shown) if shown else "unknown"
+
+    prov = results.provenance
+    packages: dict[str, list[str]] = {}
+    for p in prov:
+        for name, version in (p.get("packages") or {}).items():
+            packages.setdefault(name, []).append(str(version))
+    wall = sum(float(a.wall_s.sum()) for a in results.arms.values())
+    budget = results.budget
+    items = [
+        ("matrix (profile)", results.name),
+        ("results folder", str(results.root)),
+        ("seeds", ", ".join(map(str, results.expected_seeds))),
+        ("budget", ", ".join(f"{k} {v}" for k, v in budget.items())),
+        (
+            "protocol",
+            f"epoch = {budget.get('cycles', '?')} cycles x {budget.get('rollouts_per_cycle', '?')} "
+            f"rollouts x {budget.get('workers_equivalent', 1)} worker(s)-equivalent, "
+            f"{budget.get('updates_per_cycle', '?')} updates per cycle, "
+            f"{budget.get('test_episodes', '?')} test episodes",
+        ),
+        (
+            "runs",
+            f"{sum(len(a.seeds) for a in results.arms.values())} finished, {len(results.missing)} missing",
+        ),
+        ("git commit", distinct([(p.get("git") or {}).get("commit") for p in prov])),
+        ("uncommitted changes", distinct([(p.get("git") or {}).get("dirty") for p in prov])),
+        (
+            "machine",
+            distinct([f"{p.get('machine')}, {p.get('cpu_count')} CPUs, {p.get('platform')}" for p in prov]),
+        ),
+        ("python", distinct([p.get("python") for p in prov])),
+        ("torch threads per run", distinct([p.get("torch_threads") for p in prov])),
+        ("training wall time (sum over runs)", f"{wall:,.0f} s ({wall / 3600:.2f} h)"),
+        ("report rendered on", f"{platform.node()} ({platform.platform()})"),
+    ]
+    items += [(f"package {name}", distinct(v)) for name, v in sorted(packages.items())]
+    return items
