@@ -32,7 +32,7 @@ from modbench.core.registry import task_spec
 from modbench.learn.agents import EvalPoint, TargetRun
 from modbench.learn.base import LearnerAgent
 from modbench.learn.ddpg import DDPGLearner, mlp
-from modbench.learn.replay import Batch, HERBuffer
+from modbench.learn.replay import Batch, HERBuffer, RewardFn
 from modbench.learn.training import update_learners
 
 
@@ -142,7 +142,7 @@ class MultiTaskAgent(LearnerAgent):
     heads = False
     conditioning = ""
 
-    def _buffer(self, spec_steps: int, reward_fn: pretraining.RewardFn, transitions: int) -> HERBuffer:
+    def _buffer(self, spec_steps: int, reward_fn: RewardFn, transitions: int) -> HERBuffer:
         config = self.config
         capacity = min(config.buffer_size, transitions)
         return HERBuffer(

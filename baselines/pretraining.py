@@ -21,7 +21,6 @@ from __future__ import annotations
 
 import dataclasses
 import time
-from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
@@ -33,10 +32,11 @@ from modbench.core.features import ACTION_DIM, CANONICAL_LAYOUT, embed_canonical
 from modbench.core.modules import Composer
 from modbench.core.registry import make_task, task_spec
 from modbench.core.spec import TaskSpec
+from modbench.core.task import batched_reward
 from modbench.learn.agents import Budget, EvalPoint, TargetRun
 from modbench.learn.base import AgentSettings
 from modbench.learn.ddpg import DDPGConfig, DDPGLearner
-from modbench.learn.replay import Segment
+from modbench.learn.replay import RewardFn, Segment
 from modbench.learn.training import evaluate, train_loop, update_learners
 
 CANONICAL_DIM = CANONICAL_LAYOUT.size  # 25
@@ -153,10 +153,7 @@ class SourceTask:
         self.env.reset(seed=env_seed)
         self.env.action_space.seed(env_seed)
         self.eval_env.reset(seed=env_seed + 1)
-        goal_env: Any = self.env.unwrapped
-        self.reward_fn: Callable[[np.ndarray, np.ndarray], np.ndarray] = lambda achieved, desired: (
-            goal_env.compute_reward(achieved, desired, None)
-        )
+        self.reward_fn = batched_reward(self.env)
         self.env_steps = 0
 
     def collect(
@@ -197,7 +194,7 @@ def explore_rng(seed: int) -> np.random.Generator:
 
 def canonical_learner(
     spec: TaskSpec,
-    reward_fn: Callable[[np.ndarray, np.ndarray], np.ndarray],
+    reward_fn: RewardFn,
     config: DDPGConfig,
     seed: int,
     device: str,
@@ -226,9 +223,6 @@ def train_cycle(
     """One cycle of the target budget's structure on a source task; returns the updates made."""
     source.collect(learner, controller, rng, budget.episodes_per_cycle)
     return update_learners([learner], batch_size, budget.updates_per_cycle, f"pre-training on {source.id}")
-
-
-RewardFn = Callable[[np.ndarray, np.ndarray], np.ndarray]
 
 
 def train_target(learner: DDPGLearner, run: TargetRun) -> list[EvalPoint]:

@@ -20,6 +20,7 @@ from typing import Any
 
 import numpy as np
 
+from modbench.core.features import ACTION_DIM
 from modbench.core.modules import Composer
 from modbench.core.registry import task_spec
 from modbench.learn.agents import Agent, Budget, EvalPoint, TargetRun
@@ -75,7 +76,7 @@ class SB3DDPGHerAgent(Agent):
             # SB3 trains once num_timesteps > learning_starts: this makes the first updates follow
             # the first cycle's episodes, as in baselines
             learning_starts=episodes_per_cycle * horizon - 1,
-            action_noise=NormalActionNoise(np.zeros(4), self.noise_std * np.ones(4)),
+            action_noise=NormalActionNoise(np.zeros(ACTION_DIM), self.noise_std * np.ones(ACTION_DIM)),
             policy_kwargs={"net_arch": {"pi": [self.hidden] * 3, "qf": [self.hidden] * 3}},
             seed=seed, device=self.device, verbose=0,
         )  # fmt: skip

@@ -22,7 +22,7 @@ class Episode:
     observations: np.ndarray  # (T+1, obs_dim), the task's canonical observation
     achieved_goals: np.ndarray  # (T+1, 3)
     desired_goals: np.ndarray  # (T+1, 3)
-    actions: np.ndarray  # (T, 4)
+    actions: np.ndarray  # (T, ACTION_DIM)
     active: np.ndarray  # (T+1,) int, composer's active module after each observation
     rewards: np.ndarray  # (T,)
     success: bool  # info["is_success"] at the last step

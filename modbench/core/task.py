@@ -15,6 +15,7 @@ Episode length is enforced by Gymnasium's ``TimeLimit``, from ``task_spec.max_ep
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import Any
 
 import gymnasium
@@ -38,6 +39,12 @@ def goal_observation_space(obs_dim: int, goal_dim: int = 3) -> gymnasium.spaces.
 
 def canonical_action_space() -> gymnasium.spaces.Box:
     return gymnasium.spaces.Box(ACTION_LOW, ACTION_HIGH, shape=(ACTION_DIM,), dtype=np.float32)
+
+
+def batched_reward(env: gymnasium.Env) -> Callable[[np.ndarray, np.ndarray], np.ndarray]:
+    """``env``'s goal reward as ``reward(achieved, desired)`` on batches of goals (HER's relabelling)."""
+    goal_env: Any = env.unwrapped
+    return lambda achieved, desired: np.asarray(goal_env.compute_reward(achieved, desired, None))
 
 
 class GoalTask(gymnasium.Env[Observation, np.ndarray]):

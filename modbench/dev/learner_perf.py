@@ -39,7 +39,7 @@ def _fetch_push_like_learner(buffer_size: int, seed: int = 0) -> Any:
             rng.normal(size=(51, 25)),
             rng.normal(size=(51, 3)),
             rng.normal(size=(50, 3)),
-            rng.uniform(-1, 1, (50, 4)),
+            rng.uniform(-1, 1, (50, ACTION_DIM)),
         )
         for _ in range(100)
     ]

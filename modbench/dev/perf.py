@@ -15,6 +15,7 @@ from dataclasses import dataclass
 import gymnasium
 import numpy as np
 
+from modbench.core.features import ACTION_DIM
 from modbench.core.registry import make_task, task_spec
 
 
@@ -53,7 +54,7 @@ def adapter_overhead(
     per_chunk = max(1, steps // chunks)
     times = {"raw": 0.0, "adapter": 0.0}
     for chunk in range(chunks):
-        actions = rng.uniform(-1.0, 1.0, size=(per_chunk, 4)).astype(np.float32)
+        actions = rng.uniform(-1.0, 1.0, size=(per_chunk, ACTION_DIM)).astype(np.float32)
         order = [("raw", raw), ("adapter", adapter)]
         for name, env in order if chunk % 2 == 0 else order[::-1]:
             times[name] += _time_chunk(env, actions, seed=chunk)

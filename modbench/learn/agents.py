@@ -15,6 +15,7 @@ import numpy as np
 
 from modbench.core.errors import ModbenchError
 from modbench.core.named import Named
+from modbench.core.task import batched_reward
 from modbench.core.validate import check_dataclass, check_device
 
 if TYPE_CHECKING:
@@ -116,8 +117,7 @@ class TargetRun:
 
     def reward(self, achieved: np.ndarray, desired: np.ndarray) -> np.ndarray:
         """The task's batched reward of ``achieved`` against ``desired`` goals."""
-        goal_env: Any = self.env.unwrapped
-        return np.asarray(goal_env.compute_reward(achieved, desired, None))
+        return batched_reward(self.env)(achieved, desired)
 
 
 class Agent:

@@ -18,6 +18,7 @@ from pathlib import Path
 from typing import Any
 
 from modbench.core.errors import SpecError
+from modbench.core.features import ACTION_DIM
 from modbench.core.spec import ModuleSpec, TaskSpec
 from modbench.core.validate import read_toml, refuse_unknown_keys
 from modbench.mddpg.repository import ModuleDescriptor, StoredModule
@@ -175,16 +176,16 @@ def probe_success(
     view = composer.views[index]
     config = DDPGConfig(hidden=stored.descriptor.hidden)
     learner = DDPGLearner(
-        view.obs_dim, view.goal_dim, 4, spec.max_episode_steps, view.compute_reward, config, seed
+        view.obs_dim, view.goal_dim, ACTION_DIM, spec.max_episode_steps, view.compute_reward, config, seed
     )
     load_learner_tensors(learner, stored.tensors, partial=partial)
 
     class ProbeController:
         def act(self, obs: dict[str, Any], active: int, rng: Any) -> Any:
             if active < index:
-                return seeking_action(composer, obs, np.zeros(4))
+                return seeking_action(composer, obs, np.zeros(ACTION_DIM))
             if active > index:
-                return np.zeros(4, dtype=np.float32)
+                return np.zeros(ACTION_DIM, dtype=np.float32)
             step = view.observe(obs["observation"], obs["desired_goal"])
             return learner.policy.act(step.observation, step.desired_goal)
 
