@@ -4,7 +4,8 @@ VENV ?= .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed-stamp
 PROFILE ?= default
-# make benchmark trains with one worker per core (modbench run alone leaves one core free)
+# make benchmark and make regress train with one worker per core (modbench run alone leaves one
+# core free); make test runs the test files on as many pytest-xdist workers
 WORKERS ?= $(shell nproc 2>/dev/null || echo 2)
 
 .PHONY: install test test-fast check benchmark regress regress-reference clean
@@ -17,7 +18,7 @@ $(STAMP): pyproject.toml constraints.txt
 install: $(STAMP)
 
 test: install
-	$(BIN)/python -m pytest
+	$(BIN)/python -m pytest -n $(WORKERS) --dist loadfile
 
 test-fast: install
 	$(BIN)/python -m pytest -m "not sim and not slow"
@@ -38,7 +39,7 @@ benchmark: install
 # The CI regression gate: the ci profile's transfer metrics against the committed reference.
 GATE_REFERENCE := reports/reference/gate/ci.json
 regress: install
-	$(BIN)/modbench regress --profile ci --reference $(GATE_REFERENCE) --results results/ci
+	$(BIN)/modbench regress --profile ci --reference $(GATE_REFERENCE) --results results/ci --workers $(WORKERS)
 
 # Rewrite the gate's reference from a fresh run of the ci profile (its command is recorded in it).
 regress-reference: install

@@ -166,7 +166,7 @@ def test_sigkill_part_way_then_rerun_loses_and_redoes_nothing(tmp_path):
 
 
 @pytest.mark.slow
-def test_one_run_ends_in_the_same_state_on_the_local_and_ray_backends(tmp_path):
+def test_one_run_ends_in_the_same_state_on_the_local_and_ray_backends(tmp_path, ray_alone):
     """The same run executed in this process and in a Ray worker: same curve, and the same final
     checkpoint (every parameter, normalizer statistic, buffer entry and RNG state)."""
     import dataclasses

@@ -220,7 +220,7 @@ def test_sigkill_of_the_driver_ends_its_workers_and_a_rerun_finishes_the_matrix(
     assert _curves(results) == reference
 
 
-def test_sigterm_stops_a_matrix_on_the_ray_backend_too(matrix_file, tmp_path):
+def test_sigterm_stops_a_matrix_on_the_ray_backend_too(matrix_file, tmp_path, ray_alone):
     results = tmp_path / "results"
     command = _run_command(matrix_file, results, "--backend", "ray")
     process = _start(command)
