@@ -6,6 +6,7 @@ Agents register themselves here by name (``register_agent``); the bundled baseli
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -115,9 +116,10 @@ class TargetRun:
     on_epoch: OnEpoch | None
     checkpoint: Path | None
 
-    def reward(self, achieved: np.ndarray, desired: np.ndarray) -> np.ndarray:
-        """The task's batched reward of ``achieved`` against ``desired`` goals."""
-        return batched_reward(self.env)(achieved, desired)
+    @functools.cached_property
+    def reward(self) -> Callable[[np.ndarray, np.ndarray], np.ndarray]:
+        """The task's batched reward: ``reward(achieved, desired)``."""
+        return batched_reward(self.env)
 
 
 class Agent:
