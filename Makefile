@@ -17,11 +17,13 @@ $(STAMP): pyproject.toml constraints.txt
 
 install: $(STAMP)
 
+PYTEST := $(BIN)/python -m pytest -n $(WORKERS) --dist loadfile
+
 test: install
-	$(BIN)/python -m pytest -n $(WORKERS) --dist loadfile
+	$(PYTEST)
 
 test-fast: install
-	$(BIN)/python -m pytest -m "not sim and not slow"
+	$(PYTEST) -m "not sim and not slow"
 
 check: install
 	$(BIN)/ruff check modbench tasks baselines tests tools
