@@ -32,7 +32,7 @@ check: install
 
 # The matrix of the profile (default: thesis Scenarios 1 and 2) into results/$(PROFILE); finished
 # runs are skipped, so an interrupted benchmark goes on where it stopped. Then the report
-# (report.html, report.pdf, metrics.json in the same folder), written even when some runs failed:
+# (report.html, report.pdf, metrics.json, tables.md in the same folder), written even when some runs failed:
 # it names them; the target then still fails with the runner's status.
 benchmark: install
 	$(BIN)/modbench run $(PROFILE) --results results/$(PROFILE) --workers $(WORKERS); status=$$?; \

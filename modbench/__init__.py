@@ -5,7 +5,8 @@ The Python API (README: "Python API"), the three steps of the command line:
 - ``run_matrix(matrix, results, workers=1)``: run a matrix (a file, a shipped profile's name or a
   ``modbench.experiments.matrix.Matrix``) into a results folder; finished runs are skipped;
 - ``load_results(results)``: every finished run of a results folder as one long pandas DataFrame;
-- ``report(results, out=None)``: report.html, report.pdf and metrics.json for a results folder.
+- ``report(results, out=None)``: report.html, report.pdf, metrics.json and tables.md for a results
+  folder.
 
 Each loads the bundled tasks and agents first; bad input raises ``modbench.core.errors.ModbenchError``
 with the one-line message the command line prints.
@@ -49,7 +50,7 @@ def load_results(results: str | Path) -> Any:
 
 
 def report(results: str | Path, out: str | Path | None = None) -> Outputs:
-    """Write report.html, report.pdf and metrics.json for ``results`` into ``out`` (default: the
+    """Write report.html, report.pdf, metrics.json and tables.md for ``results`` into ``out`` (default: the
     results folder); returns their paths."""
     from modbench.experiments.builtins import load_builtin_agents, load_builtin_tasks
     from modbench.reporting.build import build_report

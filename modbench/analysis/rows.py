@@ -101,6 +101,71 @@ def metric_rows(
     return out
 
 
+@dataclass(frozen=True)
+class RunRow:
+    """One finished run's own task-level numbers: the arm's rows (``metric_rows``) pool these over
+    its seeds."""
+
+    scenario: str
+    arm: str
+    seed: int
+    run: str  # the run's folder name
+    evaluations: int  # its own evaluations, epoch 0 included
+    last_epoch: int  # of its last evaluation
+    env_steps: int  # target-task env steps at its last evaluation
+    wall_s: float  # wall seconds of its target phase
+    stopped: bool  # ended by the stop rule before the budget's last epoch
+    asymptotic: float  # what the arm's "asymptotic" averages: the mean of its curve's last points
+    last_evaluations: tuple[float, ...]  # its own last evaluations (those ``asymptotic`` reads if it ran on)
+    ttt_epochs: float  # epochs to the threshold by the running mean; inf: not reached (censored)
+    horizon_epochs: float  # the arm's budget in epochs: where a censored run is counted
+
+    def record(self) -> dict[str, Any]:
+        return {
+            k: (None if isinstance(v, float) and not np.isfinite(v) else v) for k, v in asdict(self).items()
+        }
+
+
+def run_rows(results: ResultSet, threshold: float = metrics.THRESHOLD) -> list[RunRow]:
+    """One ``RunRow`` per finished run, by scenario, arm (in the scenario's order) and seed."""
+    out = []
+    for scenario in results.scenarios:
+        for arm_name, _ in scenario.arms:
+            arm = results.arm(scenario.name, arm_name)
+            if arm is None:
+                continue
+            last = _asymptote_window(arm)
+            asymptote = metrics.asymptotic_performance(arm.success, last)
+            ttt = _ttt(arm, TASK, arm.epochs, threshold, metrics.TTT_WINDOW)
+            for i, seed in enumerate(arm.seeds):
+                n = int(arm.evaluated[i])
+                own = arm.success[i, max(0, n - last) : n]
+                out.append(
+                    RunRow(
+                        scenario.name,
+                        arm_name,
+                        seed,
+                        arm.run_dirs[i].name if arm.run_dirs else "",
+                        n,
+                        int(arm.epochs[n - 1]),
+                        int(arm.env_steps[n - 1]),
+                        float(arm.wall_s[i]),
+                        bool(arm.stopped[i]),
+                        float(asymptote[i]),
+                        tuple(float(v) for v in own),
+                        float(ttt[i]),
+                        float(arm.epochs[-1]),
+                    )  # fmt: skip
+                )
+    return out
+
+
+def _asymptote_window(arm: ArmCurves) -> int:
+    """The evaluations the asymptotic performance averages: the last ``ASYMPTOTE_LAST``, fewer on
+    a curve that short (never epoch 0 alone unless it is the only point)."""
+    return min(ASYMPTOTE_LAST, max(1, arm.success.shape[1] - 1))
+
+
 def pair_suffix(against: str) -> str:
     """The suffix of the comparisons of a declared pair (scenario key ``compare``): ``_vs:ARM``."""
     return f"{PAIR_SUFFIX}{against}"
@@ -121,7 +186,7 @@ def _arm_rows(
 ) -> list[MetricRow]:
     curves, n = arm.quantity(quantity), len(arm.seeds)
     auc = metrics.area_under_curve(curves, arm.env_steps)
-    asymptote = metrics.asymptotic_performance(curves, min(ASYMPTOTE_LAST, max(1, curves.shape[1] - 1)))
+    asymptote = metrics.asymptotic_performance(curves, _asymptote_window(arm))
 
     def row(metric: str, stats: Interval, note: str = "", label: str = "", censored: int = 0) -> MetricRow:
         label = label or interval_label(n)
@@ -240,7 +305,7 @@ def handover_rows(results: ResultSet) -> list[HandoverRow]:
     """One ``HandoverRow`` per arm and module that records its hand-over side (``behind/<module>``)."""
     out = []
     for (scenario, arm_name), arm in sorted(results.arms.items()):
-        last = min(ASYMPTOTE_LAST, max(1, arm.success.shape[1] - 1))
+        last = _asymptote_window(arm)
         for module, behind in arm.behind.items():
             handover = arm.modules[module]
             out.append(

@@ -20,18 +20,20 @@ from modbench.cli.runs import run_with_progress
 
 
 def cmd_report(args: argparse.Namespace) -> int:
-    """write report.html, report.pdf and metrics.json for a results folder
+    """write report.html, report.pdf, metrics.json and tables.md for a results folder
 
     Compute the transfer metrics (jumpstart, asymptotic performance, area under the success curve,
     transfer ratio, forward transfer, time to 60% success and its reduction, per task and per module, with
     95% bootstrap intervals over seeds; IQM and probability of improvement across scenarios) and render
     them, with the learning curves, the thesis' claims and the provenance, into one self-contained HTML
-    file and the same content as PDF.
+    file and the same content as PDF. tables.md holds each run's and each arm's task-level numbers
+    in Markdown, to paste into a README or a paper.
     """
     from modbench.reporting.build import build_report
 
     outputs = build_report(Path(args.results), Path(args.out) if args.out else None)
-    print(f"report: {outputs.html}\nreport: {outputs.pdf}\nmetrics: {outputs.metrics}")
+    print(f"report: {outputs.html}\nreport: {outputs.pdf}")
+    print(f"metrics: {outputs.metrics}\ntables: {outputs.tables}")
     return 0
 
 

@@ -36,9 +36,11 @@ from modbench.analysis.results import (
 from modbench.analysis.rows import (
     Aggregate,
     MetricRow,
+    RunRow,
     aggregates,
     handover_rows,
     metric_rows,
+    run_rows,
 )
 from modbench.core.errors import ModbenchError
 from modbench.core.files import atomic_write_text, write_json
@@ -53,6 +55,47 @@ class Outputs:
     html: Path
     pdf: Path
     metrics: Path
+    tables: Path  # the runs' and the arms' task-level numbers in Markdown, to paste into a README
+
+
+@dataclass(frozen=True)
+class Measured:
+    """Everything the report shows of a result set, before any of it is drawn."""
+
+    results: ResultSet
+    floors: dict[str, Floor]
+    rows: list[MetricRow]
+    runs: list[RunRow]
+    aggregates: list[Aggregate]
+    claims: list[Claim]
+
+    def record(self) -> dict[str, Any]:
+        """The content of ``metrics.json``."""
+        return {
+            "matrix": self.results.name,
+            "rows": [r.record() for r in self.rows],
+            "runs": [r.record() for r in self.runs],
+            "floors": [
+                {**asdict(f), "scenarios": [s.name for s in self.results.scenarios if s.target == t]}
+                for t, f in self.floors.items()
+            ],
+            "aggregates": [asdict(a) for a in self.aggregates],
+            "handovers": [asdict(h) for h in handover_rows(self.results)],
+            "claims": [asdict(c) for c in self.claims],
+            "missing_runs": [asdict(m) for m in self.results.missing],
+            "notes": self.results.notes,
+        }
+
+
+def measure(results: ResultSet) -> Measured:
+    """The floors (measured once per target task, then read from the results folder's
+    ``floors.json``), the metric rows, the per-run rows, the aggregates and the thesis claims."""
+    floors = cached_floors([s.target for s in results.scenarios], results.root)
+    rows = metric_rows(results, floors={t: f.floor for t, f in floors.items() if f.floor is not None})
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", FutureWarning)  # arch's RandomState deprecation, inside rliable
+        aggregate = aggregates(results)
+    return Measured(results, floors, rows, run_rows(results), aggregate, thesis_claims(results, rows))
 
 
 def _require_report_packages() -> None:
@@ -81,36 +124,16 @@ def build_report(results_root: Path, out: Path | None = None) -> Outputs:
         raise ModbenchError(f"{results_root}: no run to report on (run 'modbench run' first)")
     out = out or results_root
     out.mkdir(parents=True, exist_ok=True)
-    floors = cached_floors([s.target for s in results.scenarios], results.root)
-    rows = metric_rows(results, floors={t: f.floor for t, f in floors.items() if f.floor is not None})
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", FutureWarning)  # arch's RandomState deprecation, inside rliable
-        aggregate = aggregates(results)
-    claims = thesis_claims(results, rows)
-    context = _context(results, rows, aggregate, claims, floors)
-    html = _render(context)
-    outputs = Outputs(out / "report.html", out / "report.pdf", out / "metrics.json")
+    measured = measure(results)
+    html = _render(_context(measured))
+    outputs = Outputs(out / "report.html", out / "report.pdf", out / "metrics.json", out / "tables.md")
     _remove_stale_staging(out)
     staging = Path(tempfile.mkdtemp(prefix=f"{STAGING_PREFIX}{os.getpid()}-", suffix=".tmp", dir=out))
     try:
-        staged = Outputs(*(staging / path.name for path in (outputs.html, outputs.pdf, outputs.metrics)))
+        staged = Outputs(*(staging / path.name for path in astuple(outputs)))
         atomic_write_text(staged.html, html)
-        write_json(
-            staged.metrics,
-            {
-                "matrix": results.name,
-                "rows": [r.record() for r in rows],
-                "floors": [
-                    {**asdict(f), "scenarios": [s.name for s in results.scenarios if s.target == t]}
-                    for t, f in floors.items()
-                ],
-                "aggregates": [asdict(a) for a in aggregate],
-                "handovers": [asdict(h) for h in handover_rows(results)],
-                "claims": [asdict(c) for c in claims],
-                "missing_runs": [asdict(m) for m in results.missing],
-                "notes": results.notes,
-            },
-        )
+        write_json(staged.metrics, measured.record())
+        atomic_write_text(staged.tables, tables.markdown(measured.results, measured.rows, measured.runs))
         _write_pdf(html, staged.pdf)
         for source, target in zip(astuple(staged), astuple(outputs), strict=True):
             os.replace(source, target)  # all three rendered: in place in a row
@@ -158,16 +181,11 @@ def _write_pdf(html: str, path: Path) -> None:
 # --- the template's context ------------------------------------------------------------------------
 
 
-def _context(
-    results: ResultSet,
-    rows: list[MetricRow],
-    aggregate: list[Aggregate],
-    claims: list[Claim],
-    floors: dict[str, Floor],
-) -> dict[str, Any]:
+def _context(measured: Measured) -> dict[str, Any]:
     from modbench.reporting import plots
     from modbench.reporting.filmstrip import filmstrips
 
+    results, rows, aggregate, floors = measured.results, measured.rows, measured.aggregates, measured.floors
     firsts = {
         (s.name, a): arm.run_dirs[0]
         for s in results.scenarios
@@ -192,6 +210,7 @@ def _context(
                 "curves": plots.scenario_curves(results, scenario.name, present, value) if present else None,
                 "tables": tables.metric_tables(results, rows, scenario),
                 "budgets": tables.budgets(results, scenario.name, present),
+                "runs": tables.run_table(measured.runs, scenario.name),
                 "handovers": tables.handovers(results, rows, scenario.name),
                 "missing": [m for m in results.missing if m.scenario == scenario.name],
                 "filmstrips": [
@@ -213,11 +232,12 @@ def _context(
         "scenarios": scenarios,
         "arm_columns": [label for _, label in tables.ARM_COLUMNS],
         "comparison_columns": [label for _, label in tables.COMPARISON_COLUMNS],
+        "run_columns": tables.RUN_COLUMNS,
         "window": metrics.TTT_WINDOW,
         "missing": results.missing,
         "expected_runs": sum(len(a.seeds) for a in results.arms.values()) + len(results.missing),
         "notes": results.notes,
-        "claims": claims,
+        "claims": measured.claims,
         "aggregates": aggregate,
         "aggregate_plot": plots.aggregate_plot(aggregate) if aggregate else None,
         "similarity": plots.similarity_heatmap(results),

@@ -10,8 +10,8 @@ from typing import Any
 
 from modbench.analysis import metrics
 from modbench.analysis.floor import FLOORS_FILE, Floor
-from modbench.analysis.results import TASK, TWIN_SUFFIX, ArmCurves, ResultSet, ScenarioInfo
-from modbench.analysis.rows import MetricRow, find_row, handover_rows, pair_suffix
+from modbench.analysis.results import ASYMPTOTE_LAST, TASK, TWIN_SUFFIX, ArmCurves, ResultSet, ScenarioInfo
+from modbench.analysis.rows import MetricRow, RunRow, find_row, handover_rows, pair_suffix
 from modbench.analysis.stats import NO_INTERVAL
 
 _AT = f"{metrics.THRESHOLD:.0%}"
@@ -111,6 +111,81 @@ def metric_tables(results: ResultSet, rows: list[MetricRow], scenario: ScenarioI
                 if any(m in by_metric for m in pair_metrics):
                     pairs.append(_table_row(results, arm, quantity, by_metric, pair_metrics, twin=against))
     return {"own": own, "reference": reference, "twin": twin, "pairs": pairs}
+
+
+RUN_COLUMNS = (
+    "Arm", "Seed", f"Task success, last {ASYMPTOTE_LAST} evaluations", "Its own last evaluations",
+    f"Epochs to {_AT} (mean of {metrics.TTT_WINDOW} evals)", "Epochs run", "Target-task env steps", "Wall",
+)  # fmt: skip
+
+
+def run_table(runs: list[RunRow], scenario: str) -> list[list[str]]:
+    """The cells of each run of ``scenario``: what its arm's task-level rows pool over seeds."""
+    out = []
+    for run in (r for r in runs if r.scenario == scenario):
+        reached = math.isfinite(run.ttt_epochs)
+        stop = f" (stopped: {_AT} reached)" if run.stopped else ""
+        out.append(
+            [
+                run.arm,
+                str(run.seed),
+                f"{run.asymptotic:.2f}",
+                ", ".join(f"{v:.2f}" for v in run.last_evaluations),
+                f"{run.ttt_epochs:g}" if reached else f"not reached by {run.horizon_epochs:g}",
+                f"{run.last_epoch}{stop}",
+                f"{run.env_steps:,}",
+                f"{run.wall_s:.0f} s" if run.wall_s < 600 else f"{run.wall_s / 60:.0f} min",
+            ]
+        )
+    return out
+
+
+TASK_METRICS = ("asymptotic", "ttt_epochs", "ttt_reduction", f"ttt_reduction{TWIN_SUFFIX}")
+
+
+def markdown(results: ResultSet, rows: list[MetricRow], runs: list[RunRow]) -> str:
+    """The task-level tables of every scenario in Markdown (``tables.md`` beside the report): each
+    run, then each arm with its interval, its censored runs and what its reductions are against."""
+    lines = [f"# {results.name}: task-level results", ""]
+    for scenario in results.scenarios:
+        run_lines = [[f"`{cells[0]}`", *cells[1:]] for cells in run_table(runs, scenario.name)]
+        arm_lines = []
+        for arm_name, _ in scenario.arms:
+            arm = results.arm(scenario.name, arm_name)
+            if arm is None:
+                continue
+            task = [r for r in rows if (r.scenario, r.arm, r.quantity) == (scenario.name, arm_name, TASK)]
+            by_metric = {r.metric: r for r in task}
+            cells = [_markdown_cell(by_metric.get(m)) for m in TASK_METRICS]
+            if arm_name == scenario.reference:
+                cells[2] = "(the reference)"
+            if (twin := by_metric.get(TASK_METRICS[3])) is not None:
+                cells[3] = f"{cells[3]} (vs `{twin.against}`)"
+            label = by_metric["asymptotic"].interval_label or NO_INTERVAL
+            arm_lines.append([f"`{arm_name}`", ", ".join(map(str, arm.seeds)), label, *cells])
+        header = (
+            "Arm", "Seeds", "Interval", RUN_COLUMNS[2], ARM_COLUMNS[4][1],
+            f"Reduction in epochs vs `{scenario.reference}`", "Reduction in epochs vs its twin",
+        )  # fmt: skip
+        lines += [f"## {scenario.name} (target `{scenario.target}`)", ""]
+        lines += [*_markdown_table(RUN_COLUMNS, run_lines), "", *_markdown_table(header, arm_lines), ""]
+    return "\n".join(lines)
+
+
+def _markdown_cell(row: MetricRow | None) -> str:
+    if row is None:
+        return ""
+    cell = _cell(row)
+    text = " ".join(part for part in (cell["value"], cell["interval"]) if part)
+    return f"{text}; {cell['note']}" if cell["note"] else text
+
+
+def _markdown_table(header: tuple[str, ...], body: list[list[str]]) -> list[str]:
+    return [
+        "| " + " | ".join(header) + " |",
+        "|" + "---|" * len(header),
+        *("| " + " | ".join(cells) + " |" for cells in body),
+    ]
 
 
 def floor_text(floor: Floor | None) -> str:

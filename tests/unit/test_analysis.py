@@ -16,7 +16,7 @@ import pytest
 from modbench.analysis import floor as floor_module
 from modbench.analysis.regress import compare, gated_rows
 from modbench.analysis.results import load_result_set
-from modbench.analysis.rows import find_row, metric_rows
+from modbench.analysis.rows import find_row, metric_rows, run_rows
 from modbench.core.files import write_json
 from modbench.experiments.store import MATRIX_FILE, write_finished_run
 
@@ -182,6 +182,42 @@ def test_one_seed_rows_have_no_interval(tmp_path):
     assert (
         find_row(rows, "toy-push", "mddpg-from-reach", "task", "auc").interval_label == "1 seed: no interval"
     )
+
+
+def test_run_rows_are_what_the_arm_rows_pool(results):
+    runs = [r for r in run_rows(results) if r.arm == "mddpg-from-reach"]
+    assert [r.seed for r in runs] == [0, 1, 2]
+    stopped, censored, _ = runs
+    # seed 0 stopped at epoch 3 (4 evaluations): its last 0.9 carried forward for the asymptote
+    assert (stopped.evaluations, stopped.last_epoch, stopped.env_steps, stopped.stopped) == (4, 3, 300, True)
+    assert stopped.last_evaluations == (0.6, 0.8, 0.9) and stopped.asymptotic == pytest.approx(0.9)
+    assert stopped.ttt_epochs == 3.0 and stopped.wall_s == 4.0
+    assert censored.ttt_epochs == math.inf and censored.horizon_epochs == 5.0 and not censored.stopped
+    assert censored.record()["ttt_epochs"] is None  # JSON has no infinity
+    arm = find_row(metric_rows(results), "toy-push", "mddpg-from-reach", "task", "asymptotic")
+    assert arm.value == pytest.approx(np.mean([r.asymptotic for r in runs]))
+
+
+def test_tables_md_holds_each_run_and_each_arm(tmp_path):
+    from modbench.reporting.build import build_report
+
+    root = write_results(tmp_path / "results")
+    out = build_report(root, tmp_path / "report")
+    lines = out.tables.read_text(encoding="utf-8").splitlines()
+    assert (
+        "| `mddpg-from-reach` | 0 | 0.90 | 0.60, 0.80, 0.90 | 3 | 3 (stopped: 60% reached) | 300 | 4 s |"
+        in lines
+    )
+    assert "| `mddpg-from-reach` | 1 | 0.42 | 0.35, 0.40, 0.50 | not reached by 5 | 5 | 500 | 6 s |" in lines
+    arm = next(line for line in lines if line.startswith("| `mddpg-from-reach` | 0, 1, 2 |"))
+    assert (
+        "range (n=3)" in arm and "≥ 4.0 [3.0, 5.0]; 1 of 3 censored" in arm and "(vs `mddpg-scratch`)" in arm
+    )
+    reference = next(line for line in lines if line.startswith("| `ddpg_her-scratch` | 0, 1, 2 |"))
+    assert "(the reference)" in reference
+    document = json.loads(out.metrics.read_text())
+    assert len(document["runs"]) == sum(len(seeds) for _, _, seeds in ARMS.values())
+    assert "Each run" in out.html.read_text(encoding="utf-8")
 
 
 def test_report_shows_floor_twins_and_interval_kinds(tmp_path, monkeypatch):

@@ -1,15 +1,22 @@
 """Every committed folder of runs under reports/reference/ is in the one run format: the store and
-the report read it (a folder in another format would have no finished run to report on)."""
+the report read it (a folder in another format would have no finished run to report on), and the
+metrics.json committed beside its runs is what `modbench report` computes from them today."""
 
+import json
 import pathlib
+import shutil
 
 import pytest
 
 from modbench.analysis.results import load_result_set
+from modbench.experiments.builtins import load_builtin_agents, load_builtin_tasks
 from modbench.experiments.store import DONE_FILE, finished_curve
+from modbench.reporting import tables
+from modbench.reporting.build import measure
 
 REFERENCE = pathlib.Path(__file__).resolve().parents[2] / "reports" / "reference"
 RUN_FOLDERS = sorted({config.parent.parent for config in REFERENCE.rglob("config.json")})
+REPORTED = [folder for folder in RUN_FOLDERS if (folder / "metrics.json").exists()]
 
 
 def test_there_are_committed_runs():
@@ -26,3 +33,39 @@ def test_every_committed_run_is_finished_and_reported(folder):
     assert sum(len(arm.seeds) for arm in results.arms.values()) == len(runs)
     # a campaign committed run by run names its runs still to do; none of those is a folder here
     assert not {m.key for m in results.missing} & {run.name for run in runs}
+
+
+def test_the_campaign_is_among_the_reported_folders():
+    assert REFERENCE / "thesis-campaign" / "s2" in REPORTED
+
+
+@pytest.mark.parametrize("folder", REPORTED, ids=[str(f.relative_to(REFERENCE)) for f in REPORTED])
+def test_committed_metrics_are_what_the_report_computes(folder, tmp_path):
+    """The numbers a README quotes from a committed metrics.json still follow from the committed
+    runs with today's code (rebuild with `modbench report FOLDER` when a change is meant)."""
+    load_builtin_tasks()  # the shipped scenarios' thesis roles need the registered tasks and agents
+    load_builtin_agents()
+    copy = tmp_path / folder.name  # a copy: a floor missing from floors.json is measured there, not here
+    shutil.copytree(folder, copy, ignore=shutil.ignore_patterns("report.*"))
+    measured = measure(load_result_set(copy))
+    computed = json.loads(json.dumps(measured.record(), sort_keys=True))
+    committed = json.loads((folder / "metrics.json").read_text(encoding="utf-8"))
+    assert computed.keys() == committed.keys()
+    for key in committed:
+        assert computed[key] == committed[key], key
+    markdown = tables.markdown(measured.results, measured.rows, measured.runs)
+    assert (folder / "tables.md").read_text(encoding="utf-8") == markdown
+
+
+def test_the_campaign_readme_quotes_the_reports_tables():
+    """The campaign README's per-run and per-arm tables are the report's (its tables.md), line for line."""
+    campaign = REFERENCE / "thesis-campaign"
+    readme = (campaign / "README.md").read_text(encoding="utf-8").splitlines()
+    for scenario in (folder for folder in REPORTED if folder.parent == campaign):
+        table_lines = [
+            line
+            for line in (scenario / "tables.md").read_text(encoding="utf-8").splitlines()
+            if line.startswith("|")
+        ]
+        missing = [line for line in table_lines if line not in readme]
+        assert not missing, f"{scenario.name}/tables.md lines not in the README: {missing}"
