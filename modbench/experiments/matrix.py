@@ -109,17 +109,24 @@ class Matrix:
             "budget": self.budget.record(),
             **({"arm_budget": {a: b.record() for a, b in self.arm_budgets.items()}} if self.arm_budgets
                else {}),
-            "scenarios": [
-                {"name": s.name, "description": s.description, "target": s.target,
-                 "arms": [{"name": a.name, "agent": a.agent, **({"twin": a.twin} if a.twin else {})}
-                          for a in s.arms if self.arms is None or a.name in self.arms],
-                 **({"thesis": s.thesis.record()} if s.thesis else {}),
-                 **({"reference": s.reference} if s.reference else {}),
-                 **({"compare": [list(p) for p in s.compare]} if s.compare else {})}
-                for s in self.scenarios
-            ],
+            "scenarios": [self._scenario_record(s) for s in self.scenarios],
             "runs": [{"key": r.key, "scenario": r.scenario, "arm": r.arm, "seed": r.seed}
                      for r in self.runs()],
+        }  # fmt: skip
+
+    def _scenario_record(self, scenario: Scenario) -> dict[str, Any]:
+        """A scenario as the matrix runs it: its arms in the matrix, and the reference and compared
+        pairs among them (a declared reference the matrix leaves out gives way to the DDPG+HER arm)."""
+        arms = [a for a in scenario.arms if self.arms is None or a.name in self.arms]
+        names = {a.name for a in arms}
+        pairs = [list(p) for p in scenario.compare if set(p) <= names]
+        return {
+            "name": scenario.name, "description": scenario.description, "target": scenario.target,
+            "arms": [{"name": a.name, "agent": a.agent, **({"twin": a.twin} if a.twin else {})}
+                     for a in arms],
+            **({"thesis": scenario.thesis.record()} if scenario.thesis else {}),
+            **({"reference": scenario.reference} if scenario.reference in names else {}),
+            **({"compare": pairs} if pairs else {}),
         }  # fmt: skip
 
     def with_arms(self, arms: list[str]) -> Matrix:

@@ -156,16 +156,22 @@ def markdown(results: ResultSet, rows: list[MetricRow], runs: list[RunRow]) -> s
                 continue
             task = [r for r in rows if (r.scenario, r.arm, r.quantity) == (scenario.name, arm_name, TASK)]
             by_metric = {r.metric: r for r in task}
-            cells = [_markdown_cell(by_metric.get(m)) for m in TASK_METRICS]
+            cells = [_markdown_cell(by_metric.get(m)) for m in TASK_METRICS[:3]]
             if arm_name == scenario.reference:
                 cells[2] = "(the reference)"
-            if (twin := by_metric.get(TASK_METRICS[3])) is not None:
-                cells[3] = f"{cells[3]} (vs `{twin.against}`)"
+            against = [by_metric.get(TASK_METRICS[3])]  # its twin, then the pairs the scenario declares
+            against += [
+                by_metric.get(f"ttt_reduction{pair_suffix(b)}") for a, b in scenario.compare if a == arm_name
+            ]
+            cells.append(
+                "<br>".join(f"{_markdown_cell(r)} (vs `{r.against}`)" for r in against if r is not None)
+            )
             label = by_metric["asymptotic"].interval_label or NO_INTERVAL
             arm_lines.append([f"`{arm_name}`", ", ".join(map(str, arm.seeds)), label, *cells])
         header = (
             "Arm", "Seeds", "Interval", RUN_COLUMNS[2], ARM_COLUMNS[4][1],
-            f"Reduction in epochs vs `{scenario.reference}`", "Reduction in epochs vs its twin",
+            f"Reduction in epochs vs `{scenario.reference}`" if scenario.reference else "(no reference arm)",
+            "Reduction in epochs vs its twin, and declared pairs",
         )  # fmt: skip
         lines += [f"## {scenario.name} (target `{scenario.target}`)", ""]
         lines += [*_markdown_table(RUN_COLUMNS, run_lines), "", *_markdown_table(header, arm_lines), ""]

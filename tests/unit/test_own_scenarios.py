@@ -117,3 +117,27 @@ def test_a_scenario_defined_twice_is_refused(tmp_path):
     (tmp_path / "study.toml").write_text('scenario_files = ["mine.toml"]\n' + MATRIX + OWN)
     result = _modbench(tmp_path, "run", "study.toml", "--dry-run")
     assert result.returncode == 2 and "'toy-reach-to-push' is already defined in" in result.stderr
+
+
+def test_a_matrix_of_some_of_a_scenarios_arms_keeps_only_the_pairs_among_them(tmp_path):
+    """Leaving out an arm that the scenario's ``compare`` or ``reference`` names must not leave a
+    matrix.json that the report refuses: the manifest keeps the pairs (and the reference) among
+    the arms the matrix runs."""
+    from modbench.analysis.results import load_result_set
+    from modbench.core.files import write_json
+    from modbench.experiments.builtins import load_builtin_agents, load_builtin_tasks
+    from modbench.experiments.matrix import load_matrix
+    from modbench.experiments.store import MATRIX_FILE
+
+    load_builtin_tasks()
+    load_builtin_agents()
+    declared = OWN.replace('compare = [', 'reference = "scratch"\ncompare = [["from-reach", "ddpg_her"], ')
+    some_arms = MATRIX.replace("seeds = [0, 1]\n", 'seeds = [0, 1]\narms = ["from-reach", "ddpg_her"]\n')
+    (tmp_path / "study.toml").write_text(some_arms + declared)
+    manifest = load_matrix(str(tmp_path / "study.toml")).manifest()
+    (scenario,) = manifest["scenarios"]
+    assert [a["name"] for a in scenario["arms"]] == ["from-reach", "ddpg_her"]
+    assert scenario["compare"] == [["from-reach", "ddpg_her"]] and "reference" not in scenario
+    write_json(tmp_path / "results" / MATRIX_FILE, manifest)
+    results = load_result_set(tmp_path / "results")  # no run finished yet: all named missing
+    assert len(results.missing) == 4 and results.scenarios[0].reference == "ddpg_her"
