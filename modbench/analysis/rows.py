@@ -115,6 +115,7 @@ class RunRow:
     env_steps: int  # target-task env steps at its last evaluation
     wall_s: float  # wall seconds of its target phase
     stopped: bool  # ended by the stop rule before the budget's last epoch
+    stop_at: float | None  # the stop rule's test success level (None: no stop rule)
     asymptotic: float  # what the arm's "asymptotic" averages: the mean of its curve's last points
     last_evaluations: tuple[float, ...]  # its own last evaluations (those ``asymptotic`` reads if it ran on)
     ttt_epochs: float  # epochs to the threshold by the running mean; inf: not reached (censored)
@@ -151,11 +152,12 @@ def run_rows(results: ResultSet, threshold: float = metrics.THRESHOLD) -> list[R
                         int(arm.env_steps[n - 1]),
                         float(arm.wall_s[i]),
                         bool(arm.stopped[i]),
+                        arm.stop_at,
                         float(asymptote[i]),
                         tuple(float(v) for v in own),
                         float(ttt[i]),
                         float(arm.epochs[-1]),
-                    )  # fmt: skip
+                    )
                 )
     return out
 

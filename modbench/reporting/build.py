@@ -5,13 +5,14 @@ floor of each scenario's target task once (``modbench.analysis.floor``, cached i
 ``floors.json``), computes the metrics, draws the plots (matplotlib/seaborn, embedded as PNG data
 URIs: no external resources), renders ``reports/templates/report.html.j2`` (installed as
 ``modbench.reporting.templates``) and writes ``report.html``, ``report.pdf`` (WeasyPrint, from the same
-HTML) and ``metrics.json``.
+HTML), ``metrics.json`` and ``tables.md`` (the task-level tables in Markdown).
 
-Per scenario the report has three tables: the arms' own metrics (asymptotic, AUC, the same above
-the floor, time to threshold by the running mean of 3 evaluations, by the first crossing, the
-Kaplan-Meier median and the seed-mean curve's crossing), every arm against the scenario's DDPG+HER
-arm, and every arm that has a twin against its untransferred twin. Each row says which interval
-it carries (``modbench.analysis.stats``: range below 5 seeds, 95% CI from 5, none from 1).
+Per scenario the report has a table of each run's own task-level numbers, then three tables of
+metrics: the arms' own (asymptotic, AUC, the same above the floor, time to threshold by the
+running mean of 3 evaluations, by the first crossing, the Kaplan-Meier median and the seed-mean
+curve's crossing), every arm against the scenario's DDPG+HER arm, and every arm that has a twin
+against its untransferred twin. Each row says which interval it carries
+(``modbench.analysis.stats``: range below 5 seeds, 95% CI from 5, none from 1).
 """
 
 from __future__ import annotations
@@ -113,9 +114,9 @@ def _require_report_packages() -> None:
 
 
 def build_report(results_root: Path, out: Path | None = None) -> Outputs:
-    """Write ``report.html``, ``report.pdf`` and ``metrics.json`` for a results folder.
+    """Write ``report.html``, ``report.pdf``, ``metrics.json`` and ``tables.md`` for a results folder.
 
-    The three are written as a set: rendered into a temporary folder inside ``out`` (by default
+    The four are written as a set: rendered into a temporary folder inside ``out`` (by default
     the results folder), then moved into place one after the other. If anything fails (the PDF,
     say), the output folder keeps its previous files and the temporary folder is removed."""
     _require_report_packages()
@@ -136,7 +137,7 @@ def build_report(results_root: Path, out: Path | None = None) -> Outputs:
         atomic_write_text(staged.tables, tables.markdown(measured.results, measured.rows, measured.runs))
         _write_pdf(html, staged.pdf)
         for source, target in zip(astuple(staged), astuple(outputs), strict=True):
-            os.replace(source, target)  # all three rendered: in place in a row
+            os.replace(source, target)  # all four written: in place in a row
     finally:
         shutil.rmtree(staging, ignore_errors=True)
     return outputs

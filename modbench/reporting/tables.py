@@ -124,7 +124,7 @@ def run_table(runs: list[RunRow], scenario: str) -> list[list[str]]:
     out = []
     for run in (r for r in runs if r.scenario == scenario):
         reached = math.isfinite(run.ttt_epochs)
-        stop = f" (stopped: {_AT} reached)" if run.stopped else ""
+        stop = f" (stopped at {run.stop_at:.0%})" if run.stopped and run.stop_at is not None else ""
         out.append(
             [
                 run.arm,

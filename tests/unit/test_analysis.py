@@ -191,7 +191,7 @@ def test_run_rows_are_what_the_arm_rows_pool(results):
     # seed 0 stopped at epoch 3 (4 evaluations): its last 0.9 carried forward for the asymptote
     assert (stopped.evaluations, stopped.last_epoch, stopped.env_steps, stopped.stopped) == (4, 3, 300, True)
     assert stopped.last_evaluations == (0.6, 0.8, 0.9) and stopped.asymptotic == pytest.approx(0.9)
-    assert stopped.ttt_epochs == 3.0 and stopped.wall_s == 4.0
+    assert stopped.ttt_epochs == 3.0 and stopped.wall_s == 4.0 and stopped.stop_at == 0.6
     assert censored.ttt_epochs == math.inf and censored.horizon_epochs == 5.0 and not censored.stopped
     assert censored.record()["ttt_epochs"] is None  # JSON has no infinity
     arm = find_row(metric_rows(results), "toy-push", "mddpg-from-reach", "task", "asymptotic")
@@ -205,8 +205,7 @@ def test_tables_md_holds_each_run_and_each_arm(tmp_path):
     out = build_report(root, tmp_path / "report")
     lines = out.tables.read_text(encoding="utf-8").splitlines()
     assert (
-        "| `mddpg-from-reach` | 0 | 0.90 | 0.60, 0.80, 0.90 | 3 | 3 (stopped: 60% reached) | 300 | 4 s |"
-        in lines
+        "| `mddpg-from-reach` | 0 | 0.90 | 0.60, 0.80, 0.90 | 3 | 3 (stopped at 60%) | 300 | 4 s |" in lines
     )
     assert "| `mddpg-from-reach` | 1 | 0.42 | 0.35, 0.40, 0.50 | not reached by 5 | 5 | 500 | 6 s |" in lines
     arm = next(line for line in lines if line.startswith("| `mddpg-from-reach` | 0, 1, 2 |"))

@@ -131,7 +131,7 @@ def test_a_matrix_of_some_of_a_scenarios_arms_keeps_only_the_pairs_among_them(tm
 
     load_builtin_tasks()
     load_builtin_agents()
-    declared = OWN.replace('compare = [', 'reference = "scratch"\ncompare = [["from-reach", "ddpg_her"], ')
+    declared = OWN.replace("compare = [", 'reference = "scratch"\ncompare = [["from-reach", "ddpg_her"], ')
     some_arms = MATRIX.replace("seeds = [0, 1]\n", 'seeds = [0, 1]\narms = ["from-reach", "ddpg_her"]\n')
     (tmp_path / "study.toml").write_text(some_arms + declared)
     manifest = load_matrix(str(tmp_path / "study.toml")).manifest()
