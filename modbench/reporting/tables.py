@@ -140,7 +140,7 @@ def run_table(runs: list[RunRow], scenario: str) -> list[list[str]]:
     return out
 
 
-TASK_METRICS = ("asymptotic", "ttt_epochs", "ttt_reduction", f"ttt_reduction{TWIN_SUFFIX}")
+TASK_METRICS = ("asymptotic", "ttt_epochs", "ttt_reduction")  # each arm's task-level cells in tables.md
 
 
 def markdown(results: ResultSet, rows: list[MetricRow], runs: list[RunRow]) -> str:
@@ -154,22 +154,23 @@ def markdown(results: ResultSet, rows: list[MetricRow], runs: list[RunRow]) -> s
             arm = results.arm(scenario.name, arm_name)
             if arm is None:
                 continue
-            task = [r for r in rows if (r.scenario, r.arm, r.quantity) == (scenario.name, arm_name, TASK)]
-            by_metric = {r.metric: r for r in task}
-            cells = [_markdown_cell(by_metric.get(m)) for m in TASK_METRICS[:3]]
+            by_metric = {
+                r.metric: r
+                for r in rows
+                if (r.scenario, r.arm, r.quantity) == (scenario.name, arm_name, TASK)
+            }
+            cells = [_markdown_cell(by_metric.get(m)) for m in TASK_METRICS]
             if arm_name == scenario.reference:
-                cells[2] = "(the reference)"
-            against = [by_metric.get(TASK_METRICS[3])]  # its twin, then the pairs the scenario declares
-            against += [
-                by_metric.get(f"ttt_reduction{pair_suffix(b)}") for a, b in scenario.compare if a == arm_name
-            ]
+                cells[-1] = "(the reference)"
+            suffixes = [TWIN_SUFFIX, *(pair_suffix(b) for a, b in scenario.compare if a == arm_name)]
+            against = [by_metric.get(f"ttt_reduction{suffix}") for suffix in suffixes]
             cells.append(
                 "<br>".join(f"{_markdown_cell(r)} (vs `{r.against}`)" for r in against if r is not None)
             )
             label = by_metric["asymptotic"].interval_label or NO_INTERVAL
             arm_lines.append([f"`{arm_name}`", ", ".join(map(str, arm.seeds)), label, *cells])
         header = (
-            "Arm", "Seeds", "Interval", RUN_COLUMNS[2], ARM_COLUMNS[4][1],
+            "Arm", "Seeds", "Interval", RUN_COLUMNS[2], dict(ARM_COLUMNS)["ttt_epochs"],
             f"Reduction in epochs vs `{scenario.reference}`" if scenario.reference else "(no reference arm)",
             "Reduction in epochs vs its twin, and declared pairs",
         )  # fmt: skip
