@@ -167,6 +167,8 @@ def train_run(
         log.info("run %s: agent %s on %s, seed %d", spec.key, spec.agent, spec.task, spec.seed)
         agent = make_agent(spec.agent, **spec.settings)
         resumed = checkpoint_epoch(checkpoint) if checkpoint is not None else None
+        if resumed is not None:  # this log holds this attempt only; config.json records the epoch too
+            log.info("resuming from its checkpoint after epoch %d", resumed)
         curve = agent.train(spec.task, spec.budget, spec.seed, on_epoch=on_epoch, checkpoint=checkpoint)
         log.info("finished: %d evaluations, last test success %.2f", len(curve), curve[-1].success_rate)
         return {

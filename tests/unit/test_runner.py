@@ -257,7 +257,9 @@ def test_a_train_run_killed_part_way_resumes_with_the_same_curve(tmp_path):
     assert not (out / DONE_FILE).exists()
     again = subprocess.run(command, capture_output=True, text=True, timeout=300)
     assert again.returncode == 0, again.stderr
-    assert json.loads((out / "config.json").read_text())["resumed_from_epoch"] is not None
+    resumed = json.loads((out / "config.json").read_text())["resumed_from_epoch"]
+    assert resumed is not None
+    assert f"resuming from its checkpoint after epoch {resumed}" in (out / "log.txt").read_text()
     assert _train_curve(out) == _train_curve(reference)
 
 
