@@ -2,6 +2,7 @@
 the report read it (a folder in another format would have no finished run to report on), and the
 metrics.json committed beside its runs is what `modbench report` computes from them today."""
 
+import importlib.util
 import json
 import pathlib
 import shutil
@@ -69,3 +70,29 @@ def test_the_campaign_readme_quotes_the_reports_tables():
         ]
         missing = [line for line in table_lines if line not in readme]
         assert not missing, f"{scenario.name}/tables.md lines not in the README: {missing}"
+
+
+def _paste_tool():
+    path = REFERENCE.parents[1] / "tools" / "paste_campaign_tables.py"
+    spec = importlib.util.spec_from_file_location("paste_campaign_tables", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_the_campaign_readme_has_no_table_rows_beside_the_reports():
+    """Pasting the report's tables into the README changes nothing: no stale row is left beside them."""
+    campaign = REFERENCE / "thesis-campaign"
+    readme = (campaign / "README.md").read_text(encoding="utf-8").splitlines()
+    report = (campaign / "s2" / "tables.md").read_text(encoding="utf-8").splitlines()
+    assert _paste_tool().paste(readme, report) == readme
+
+
+def test_pasting_replaces_a_stale_table_and_refuses_a_missing_one():
+    paste = _paste_tool().paste
+    report = ["# t", "", "| Arm | x |", "|---|---|", "| a | 2 |", "| b | 3 |"]
+    stale = ["intro", "| Arm | x |", "|---|---|", "| a | 1 |", "", "after"]
+    fresh = ["intro", "| Arm | x |", "|---|---|", "| a | 2 |", "| b | 3 |", "", "after"]
+    assert paste(stale, report) == fresh
+    with pytest.raises(SystemExit, match="no README table has the header"):
+        paste(["no tables here"], report)
