@@ -5,6 +5,8 @@ written by ``modbench report``), so that the README quotes the report line for l
 
 A README table is matched to the report table with the same header row; a report table whose header
 is not in the README is an error (add it by hand once, the script keeps it current).
+Only the first README table with a given header is replaced, so the README can hold one scenario's
+tables so far; a second scenario's with the same headers needs the matching scoped to its section.
 """
 
 from __future__ import annotations

@@ -58,20 +58,6 @@ def test_committed_metrics_are_what_the_report_computes(folder, tmp_path):
     assert (folder / "tables.md").read_text(encoding="utf-8") == markdown
 
 
-def test_the_campaign_readme_quotes_the_reports_tables():
-    """The campaign README's per-run and per-arm tables are the report's (its tables.md), line for line."""
-    campaign = REFERENCE / "thesis-campaign"
-    readme = (campaign / "README.md").read_text(encoding="utf-8").splitlines()
-    for scenario in (folder for folder in REPORTED if folder.parent == campaign):
-        table_lines = [
-            line
-            for line in (scenario / "tables.md").read_text(encoding="utf-8").splitlines()
-            if line.startswith("|")
-        ]
-        missing = [line for line in table_lines if line not in readme]
-        assert not missing, f"{scenario.name}/tables.md lines not in the README: {missing}"
-
-
 def _paste_tool():
     path = REFERENCE.parents[1] / "tools" / "paste_campaign_tables.py"
     spec = importlib.util.spec_from_file_location("paste_campaign_tables", path)
@@ -80,12 +66,16 @@ def _paste_tool():
     return module
 
 
-def test_the_campaign_readme_has_no_table_rows_beside_the_reports():
-    """Pasting the report's tables into the README changes nothing: no stale row is left beside them."""
+def test_the_campaign_readme_quotes_the_reports_tables():
+    """The campaign README's per-run and per-arm tables are the report's (its tables.md), line for
+    line: pasting the report's tables into the README changes nothing, so no stale row is left."""
     campaign = REFERENCE / "thesis-campaign"
     readme = (campaign / "README.md").read_text(encoding="utf-8").splitlines()
-    report = (campaign / "s2" / "tables.md").read_text(encoding="utf-8").splitlines()
-    assert _paste_tool().paste(readme, report) == readme
+    for scenario in (folder for folder in REPORTED if folder.parent == campaign):
+        report = (scenario / "tables.md").read_text(encoding="utf-8").splitlines()
+        assert _paste_tool().paste(readme, report) == readme, (
+            f"rerun tools/paste_campaign_tables.py --scenario {scenario.name}"
+        )
 
 
 def test_pasting_replaces_a_stale_table_and_refuses_a_missing_one():
