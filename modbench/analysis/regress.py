@@ -1,12 +1,23 @@
 """The regression gate on transfer metrics: measured metrics against a committed reference.
 
-A reference file (JSON) holds the gated metric rows of a matrix with their 95% confidence
-intervals over seeds, and the command that produced it. A measured row regresses when its value
-falls below the reference's value by more than the tolerance, which is derived from the
-reference's interval: ``max(value - low, floor)`` (``floor``: 0.05 for metrics on a success
-scale, 10% of the value for the transfer ratio), so that a noisy reference gets a wide
-tolerance and a tight one a narrow one. Only metrics where higher is better and which are
-defined in the reference are gated; missing runs fail the gate.
+A reference file (JSON) holds the gated metric rows of a matrix with their intervals over seeds,
+the budget they were measured at and the command that produced it. A measured row regresses when
+its value falls below the reference's value by more than the tolerance, the largest of:
+
+- the reference's lower half-interval, ``value - low``: a noisy reference gets a wide tolerance;
+- ``ABSOLUTE_FLOOR`` (0.05);
+- the sampling noise of the comparison, ``sampling_noise``: two standard errors of the difference
+  between two success rates measured on one evaluation's test episodes over the arm's seeds, at
+  the worst case p = 0.5. Two machines whose CPUs round differently (another BLAS kernel, another
+  vector width) diverge within an episode and then train on other data, so the same code and
+  seeds give another draw of every curve; at the ``ci`` budget (10 test episodes, 2 seeds) that
+  draw can move a success rate by 0.3, and only larger drops are evidence of a regression.
+
+Gated are the metrics on the success scale where higher is better (jumpstart, area, asymptotic
+performance, forward transfer) and which are defined in the reference. The transfer ratio is
+not: its denominator is the DDPG+HER arm's area, a handful of successes at a short budget, so the
+ratio moves by a factor with one episode while the transfer arm's own area, gated directly,
+holds what it measures. Missing runs fail the gate.
 """
 
 from __future__ import annotations
@@ -21,9 +32,9 @@ from modbench.analysis.results import ResultSet
 from modbench.analysis.rows import MetricRow
 from modbench.core.errors import ModbenchError
 
-GATED_METRICS = ("jumpstart", "auc", "asymptotic", "transfer_ratio", "forward_transfer")
+GATED_METRICS = ("jumpstart", "auc", "asymptotic", "forward_transfer")
 ABSOLUTE_FLOOR = 0.05
-RELATIVE_FLOOR = 0.10  # for the transfer ratio, whose scale is the reference's own
+NOISE_STANDARD_ERRORS = 2.0
 REFERENCE_FORMAT = 1
 
 
@@ -41,9 +52,16 @@ class GateLine:
     status: str  # "ok", "improved" (above the interval by more than the tolerance), "REGRESSED", "missing"
 
 
-def tolerance(metric: str, value: float, low: float) -> float:
-    floor = RELATIVE_FLOOR * abs(value) if metric == "transfer_ratio" else ABSOLUTE_FLOOR
-    return max(value - low, floor)
+def sampling_noise(episodes: int) -> float:
+    """Two standard errors of the difference of two success rates, each measured on ``episodes``
+    test episodes, at p = 0.5 (where a rate's standard error is largest)."""
+    return NOISE_STANDARD_ERRORS * math.sqrt(2 * 0.25 / episodes)
+
+
+def tolerance(value: float, low: float, episodes: int) -> float:
+    """How far below the reference ``value`` (lower bound ``low``) a measurement may fall: see the
+    module docstring. ``episodes``: the test episodes of one evaluation over the arm's seeds."""
+    return max(value - low, ABSOLUTE_FLOOR, sampling_noise(episodes))
 
 
 def gated_rows(rows: list[MetricRow]) -> list[MetricRow]:
@@ -65,10 +83,11 @@ def reference_document(rows: list[MetricRow], results: ResultSet, command: str) 
 
 
 def read_reference(path: Path, matrix: str | None = None) -> dict[str, Any]:
-    """The reference at ``path``, checked: its format, a non-empty list of rows whose values are
-    finite numbers (bounds may be null: no interval), and, with ``matrix``, that it was made for
-    that matrix. Anything else is refused with one line: a gate that compares nothing, or
-    compares with NaN, would pass whatever was measured."""
+    """The reference at ``path``, checked: its format, the test episodes of its budget, a non-empty
+    list of rows of gated metrics whose values are finite numbers (bounds may be null: no
+    interval) and whose run counts are positive, and, with ``matrix``, that it was made for that
+    matrix. Anything else is refused with one line: a gate that compares nothing, or compares with
+    NaN, would pass whatever was measured."""
     try:
         document = json.loads(path.read_text(encoding="utf-8"))
     except OSError as error:
@@ -79,13 +98,23 @@ def read_reference(path: Path, matrix: str | None = None) -> dict[str, Any]:
         raise ModbenchError(f"{path}: the reference is not valid JSON ({error})") from None
     if not isinstance(document, dict) or document.get("format") != REFERENCE_FORMAT:
         raise ModbenchError(f"{path}: not a modbench regression reference (format {REFERENCE_FORMAT})")
+    episodes = (document.get("budget") or {}).get("test_episodes")
+    if not _is_positive_int(episodes):
+        raise ModbenchError(f"{path}: budget.test_episodes must be a positive integer, got {episodes!r}")
     rows = document.get("rows")
-    keys = {"scenario", "arm", "quantity", "metric", "value", "low", "high"}
+    keys = {"scenario", "arm", "quantity", "metric", "value", "low", "high", "n_runs"}
     if not isinstance(rows, list) or not all(isinstance(r, dict) and keys <= set(r) for r in rows):
         raise ModbenchError(f"{path}: rows must be a list of objects with {sorted(keys)}")
     if not rows:
         raise ModbenchError(f"{path}: the reference has no rows: the gate would compare nothing")
     for i, row in enumerate(rows):
+        if row["metric"] not in GATED_METRICS:
+            raise ModbenchError(
+                f"{path}: rows[{i}].metric {row['metric']!r} is not gated (gated: {', '.join(GATED_METRICS)}); "
+                "rewrite the reference with --update-reference"
+            )
+        if not _is_positive_int(row["n_runs"]):
+            raise ModbenchError(f"{path}: rows[{i}].n_runs must be a positive integer, got {row['n_runs']!r}")
         for key in ("value", "low", "high"):
             number = row[key]
             if number is None and key != "value":
@@ -100,15 +129,21 @@ def read_reference(path: Path, matrix: str | None = None) -> dict[str, Any]:
     return document
 
 
+def _is_positive_int(number: object) -> bool:
+    return isinstance(number, int) and not isinstance(number, bool) and number > 0
+
+
 def compare(reference: dict[str, Any], rows: list[MetricRow]) -> list[GateLine]:
+    """Each reference row against its measured row; ``reference`` as ``read_reference`` returns it."""
     measured = {(r.scenario, r.arm, r.quantity, r.metric): r for r in rows}
+    test_episodes = reference["budget"]["test_episodes"]
     lines = []
     for ref in reference["rows"]:
         key = (ref["scenario"], ref["arm"], ref["quantity"], ref["metric"])
         value = float(ref["value"])
         low = float(ref["low"]) if ref["low"] is not None else value
         high = float(ref["high"]) if ref["high"] is not None else value
-        tol = tolerance(ref["metric"], value, low)
+        tol = tolerance(value, low, test_episodes * ref["n_runs"])
         row = measured.get(key)
         if row is None:
             lines.append(GateLine(*key, value, low, high, tol, None, "missing"))

@@ -42,8 +42,9 @@ def cmd_regress(args: argparse.Namespace) -> int:
 
     Run the profile's matrix (finished runs are reused), compute its transfer metrics and compare each
     with the committed reference: a metric regresses when it falls below the reference value by more than
-    the tolerance taken from the reference's interval (at least 0.05, or 10% for the transfer ratio).
-    Exits 1 on a regression or a missing run.
+    its tolerance, the largest of the reference's lower half-interval, 0.05, and two standard errors of
+    the difference of two success rates measured on the reference's test episodes (what another CPU's
+    rounding alone can move). Exits 1 on a regression or a missing run.
     """
     from modbench.analysis.regress import compare, read_reference, reference_document
     from modbench.analysis.results import load_result_set

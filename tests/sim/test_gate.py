@@ -28,7 +28,6 @@ def test_reference_was_made_by_the_projects_own_command():
 def test_gate_fails_with_transfer_disabled_and_names_the_metric(tmp_path, capsys):
     code = main(
         ["regress", "--profile", "ci", "--reference", str(REFERENCE), "--without-transfer",
-         "--arms", "mddpg-from-reach", "ddpg_her-scratch",  # the arms that matter here: 8 runs, not all
          "--results", str(tmp_path / "results"), "--workers", "2"]
     )  # fmt: skip
     out = capsys.readouterr().out

@@ -157,7 +157,7 @@ def test_the_gate_reads_the_same_rows_as_before(results):
     gated = gated_rows(rows)
     assert gated and not any(r.metric.endswith("_vs_twin") for r in gated)
     assert {r.against for r in gated} <= {"", "ddpg_her-scratch"}
-    reference = {"rows": [r.record() for r in gated]}
+    reference = {"budget": {"test_episodes": 10}, "rows": [r.record() for r in gated]}
     assert {line.status for line in compare(reference, rows)} == {"ok"}  # keys stay unique
 
 

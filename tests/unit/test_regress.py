@@ -1,10 +1,13 @@
-"""The gate's comparison: tolerances from the reference's interval, regressions, missing rows."""
+"""The gate's comparison: tolerances from the reference's interval and the sampling noise, regressions,
+missing rows."""
 
 from __future__ import annotations
 
+import math
+
 import pytest
 
-from modbench.analysis.regress import compare, gated_rows, tolerance
+from modbench.analysis.regress import compare, gated_rows, sampling_noise, tolerance
 from modbench.analysis.rows import MetricRow
 
 
@@ -12,14 +15,19 @@ def row(metric: str, value: float, low: float, high: float, quantity: str = "rea
     return MetricRow("s", "mddpg", quantity, metric, value, low, high, 2, 2)
 
 
-def reference(*rows: MetricRow) -> dict:
-    return {"format": 1, "rows": [r.record() for r in rows]}
+def reference(*rows: MetricRow, test_episodes: int = 1000) -> dict:
+    return {"format": 1, "budget": {"test_episodes": test_episodes}, "rows": [r.record() for r in rows]}
 
 
-def test_tolerance_is_the_lower_half_interval_with_a_floor():
-    assert tolerance("jumpstart", 0.9, 0.7) == pytest.approx(0.2)
-    assert tolerance("jumpstart", 0.9, 0.9) == pytest.approx(0.05)  # a point interval still tolerates noise
-    assert tolerance("transfer_ratio", 10.0, 10.0) == pytest.approx(1.0)  # 10% of its own scale
+def test_sampling_noise_is_two_standard_errors_of_a_difference_of_rates_at_one_half():
+    assert sampling_noise(20) == pytest.approx(2 * math.sqrt(0.25 / 20 + 0.25 / 20))  # 0.316
+    assert sampling_noise(80) == pytest.approx(sampling_noise(20) / 2)  # 4x the episodes: half the noise
+
+
+def test_tolerance_is_the_largest_of_the_lower_half_interval_the_floor_and_the_noise():
+    assert tolerance(0.9, 0.5, 2000) == pytest.approx(0.4)  # a wide reference interval
+    assert tolerance(0.9, 0.9, 2000) == pytest.approx(0.05)  # a point interval, many episodes: the floor
+    assert tolerance(0.9, 0.85, 20) == pytest.approx(sampling_noise(20))  # the ci budget: the noise
 
 
 def test_compare_flags_a_drop_beyond_the_tolerance_only():
@@ -29,6 +37,14 @@ def test_compare_flags_a_drop_beyond_the_tolerance_only():
     bad = compare(ref, [row("jumpstart", 0.79, 0.7, 0.9), row("auc", 0.7, 0.7, 0.7)])
     assert [line.status for line in bad] == ["REGRESSED", "improved"]
     assert bad[0].tolerance == pytest.approx(0.1)
+
+
+def test_at_few_test_episodes_a_drop_within_the_noise_passes_and_a_broken_transfer_fails():
+    # the ci budget: 10 test episodes x 2 seeds; a baseline's module success moving by two episodes in
+    # twenty is another CPU's draw, the reach module's jumpstart falling from 0.9 to 0 is not
+    ref = reference(row("asymptotic", 0.125, 0.05, 0.2), row("jumpstart", 0.9, 0.8, 1.0), test_episodes=10)
+    lines = compare(ref, [row("asymptotic", 0.025, 0.0, 0.05), row("jumpstart", 0.0, -0.1, 0.1)])
+    assert [line.status for line in lines] == ["ok", "REGRESSED"]
 
 
 def test_a_missing_or_undefined_measurement_fails():
@@ -41,7 +57,8 @@ def test_only_defined_higher_is_better_transfer_metrics_are_gated():
     rows = [
         row("jumpstart", 0.9, 0.8, 1.0),
         row("ttt_epochs", 3.0, 2.0, 4.0),  # lower is better, and censored at times: not gated
-        row("transfer_ratio", float("nan"), float("nan"), float("nan")),  # undefined in the reference
+        row("transfer_ratio", 10.0, 5.0, 20.0),  # a ratio of areas, its denominator at the floor: not gated
+        row("forward_transfer", float("nan"), float("nan"), float("nan")),  # undefined in the reference
         MetricRow("s", "ddpg_her", "task", "auc", 0.1, 0.0, 0.2, 2, 0),  # the reference arm itself
     ]
     assert [r.metric for r in gated_rows(rows)] == ["jumpstart"]
@@ -50,9 +67,9 @@ def test_only_defined_higher_is_better_transfer_metrics_are_gated():
 def _reference_file(tmp_path, **changes):
     import json
 
-    document = {"format": 1, "matrix": "ci", "command": "modbench regress ...",
+    document = {"format": 1, "matrix": "ci", "command": "modbench regress ...", "budget": {"test_episodes": 10},
                 "rows": [{"scenario": "s", "arm": "a", "quantity": "task", "metric": "auc",
-                          "value": 0.5, "low": 0.4, "high": None}]}  # fmt: skip
+                          "value": 0.5, "low": 0.4, "high": None, "n_runs": 2}]}  # fmt: skip
     document.update(changes)
     path = tmp_path / "ref.json"
     path.write_text(json.dumps(document).replace('"NaN"', "NaN"))
@@ -64,11 +81,16 @@ def _reference_file(tmp_path, **changes):
     [
         ({"rows": []}, "has no rows: the gate would compare nothing"),
         ({"rows": [{"scenario": "s", "arm": "a", "quantity": "task", "metric": "auc", "value": "NaN",
-                    "low": 0.1, "high": 0.2}]}, "rows[0].value must be a finite number, got nan"),
+                    "low": 0.1, "high": 0.2, "n_runs": 2}]}, "rows[0].value must be a finite number, got nan"),
         ({"rows": [{"scenario": "s", "arm": "a", "quantity": "task", "metric": "auc", "value": "0.5",
-                    "low": 0.1, "high": 0.2}]}, "rows[0].value must be a finite number, got '0.5'"),
+                    "low": 0.1, "high": 0.2, "n_runs": 2}]}, "rows[0].value must be a finite number, got '0.5'"),
         ({"rows": [{"scenario": "s", "arm": "a", "quantity": "task", "metric": "auc", "value": 0.5,
-                    "low": True, "high": 0.2}]}, "rows[0].low must be a finite number, got True"),
+                    "low": True, "high": 0.2, "n_runs": 2}]}, "rows[0].low must be a finite number, got True"),
+        ({"rows": [{"scenario": "s", "arm": "a", "quantity": "task", "metric": "auc", "value": 0.5,
+                    "low": 0.1, "high": 0.2, "n_runs": 0}]}, "rows[0].n_runs must be a positive integer, got 0"),
+        ({"rows": [{"scenario": "s", "arm": "a", "quantity": "task", "metric": "transfer_ratio", "value": 2.0,
+                    "low": 1.0, "high": 3.0, "n_runs": 2}]}, "rows[0].metric 'transfer_ratio' is not gated"),
+        ({"budget": {"epochs": 2}}, "budget.test_episodes must be a positive integer, got None"),
         ({"matrix": "smoke"}, "this reference is for matrix 'smoke', not 'ci'"),
     ],
 )  # fmt: skip
