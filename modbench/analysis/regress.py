@@ -109,8 +109,9 @@ def read_reference(path: Path, matrix: str | None = None) -> dict[str, Any]:
         raise ModbenchError(f"{path}: the reference has no rows: the gate would compare nothing")
     for i, row in enumerate(rows):
         if row["metric"] not in GATED_METRICS:
+            gated = ", ".join(GATED_METRICS)
             raise ModbenchError(
-                f"{path}: rows[{i}].metric {row['metric']!r} is not gated (gated: {', '.join(GATED_METRICS)}); "
+                f"{path}: rows[{i}].metric {row['metric']!r} is not gated (gated: {gated}); "
                 "rewrite the reference with --update-reference"
             )
         if not _is_positive_int(row["n_runs"]):

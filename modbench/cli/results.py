@@ -56,14 +56,12 @@ def cmd_regress(args: argparse.Namespace) -> int:
     matrix = load_matrix(args.profile)
     # a bad reference is refused before anything runs
     reference = None if args.update_reference else read_reference(reference_path, matrix.name)
+    if args.scenarios:
+        matrix = matrix.with_scenarios(args.scenarios)
+        reference = _keep_rows(reference, "scenario", args.scenarios)
     if args.arms:
         matrix = matrix.with_arms(args.arms)
-        if reference is not None:
-            kept = [r for r in reference["rows"] if r["arm"] in args.arms]
-            print(
-                f"regress: comparing the {len(kept)} reference metric(s) of arms {', '.join(args.arms)} only"
-            )
-            reference = {**reference, "rows": kept}
+        reference = _keep_rows(reference, "arm", args.arms)
     if args.without_transfer:
         matrix = matrix.without_transfer()
     suffix = "-without-transfer" if args.without_transfer else ""
@@ -100,6 +98,15 @@ def cmd_regress(args: argparse.Namespace) -> int:
     return 0
 
 
+def _keep_rows(reference: dict[str, Any] | None, field: str, names: list[str]) -> dict[str, Any] | None:
+    """The reference with only the rows whose ``field`` is one of ``names`` (None stays None)."""
+    if reference is None:
+        return None
+    kept = [r for r in reference["rows"] if r[field] in names]
+    print(f"regress: comparing the {len(kept)} reference metric(s) of {field}s {', '.join(names)} only")
+    return {**reference, "rows": kept}
+
+
 def add_parsers(sub: Any) -> None:
     """Add the report, regress commands to the subparsers ``sub``."""
     p = add_command(sub, "report", cmd_report)
@@ -115,6 +122,10 @@ def add_parsers(sub: Any) -> None:
     p.add_argument(
         "--update-reference", action="store_true",
         help="write the measured metrics as the new reference (with this command) instead of comparing",
+    )  # fmt: skip
+    p.add_argument(
+        "--scenarios", nargs="+", metavar="SCENARIO",
+        help="run and compare only these scenarios of the profile (default: all of them)",
     )  # fmt: skip
     p.add_argument(
         "--arms", nargs="+", metavar="ARM",

@@ -139,6 +139,16 @@ class Matrix:
             raise ModbenchError(f"matrix {self.name}: unknown arm(s) {unknown}; it has: {', '.join(valid)}")
         return dataclasses.replace(self, arms=tuple(arms))
 
+    def with_scenarios(self, names: list[str]) -> Matrix:
+        """The same matrix keeping only the scenarios ``names``, in the matrix's order."""
+        valid = [s.name for s in self.scenarios]
+        unknown = [n for n in names if n not in valid]
+        if unknown:
+            raise ModbenchError(
+                f"matrix {self.name}: unknown scenario(s) {unknown}; it has: {', '.join(valid)}"
+            )
+        return dataclasses.replace(self, scenarios=tuple(s for s in self.scenarios if s.name in names))
+
     def without_transfer(self) -> Matrix:
         """The same matrix with every M-DDPG arm learning from scratch (transfer ``none``, no
         sources): what the regression gate must catch as a regression."""

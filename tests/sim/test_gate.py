@@ -28,10 +28,12 @@ def test_reference_was_made_by_the_projects_own_command():
 def test_gate_fails_with_transfer_disabled_and_names_the_metric(tmp_path, capsys):
     code = main(
         ["regress", "--profile", "ci", "--reference", str(REFERENCE), "--without-transfer",
+         "--scenarios", "thesis-s2",  # one scenario shows it: 4 runs, not 8
          "--results", str(tmp_path / "results"), "--workers", "2"]
     )  # fmt: skip
     out = capsys.readouterr().out
     assert code == 1
+    assert "reference metric(s) of scenarios thesis-s2 only" in out
     failed = [line for line in out.splitlines() if line.startswith("regress: FAILED")]
-    assert failed and "jumpstart (thesis-s1 mddpg-from-reach reach_object)" in failed[0]
-    assert "jumpstart (thesis-s2 mddpg-from-reach reach_object)" in failed[0]
+    assert failed and "jumpstart (thesis-s2 mddpg-from-reach reach_object)" in failed[0]
+    assert "thesis-s1" not in failed[0]

@@ -64,12 +64,16 @@ def test_only_defined_higher_is_better_transfer_metrics_are_gated():
     assert [r.metric for r in gated_rows(rows)] == ["jumpstart"]
 
 
+def _reference_row(**changes) -> dict:
+    return {"scenario": "s", "arm": "a", "quantity": "task", "metric": "auc", "value": 0.5, "low": 0.4,
+            "high": None, "n_runs": 2, **changes}  # fmt: skip
+
+
 def _reference_file(tmp_path, **changes):
     import json
 
-    document = {"format": 1, "matrix": "ci", "command": "modbench regress ...", "budget": {"test_episodes": 10},
-                "rows": [{"scenario": "s", "arm": "a", "quantity": "task", "metric": "auc",
-                          "value": 0.5, "low": 0.4, "high": None, "n_runs": 2}]}  # fmt: skip
+    document = {"format": 1, "matrix": "ci", "command": "modbench regress ...",
+                "budget": {"test_episodes": 10}, "rows": [_reference_row()]}  # fmt: skip
     document.update(changes)
     path = tmp_path / "ref.json"
     path.write_text(json.dumps(document).replace('"NaN"', "NaN"))
@@ -80,20 +84,15 @@ def _reference_file(tmp_path, **changes):
     ("changes", "message"),
     [
         ({"rows": []}, "has no rows: the gate would compare nothing"),
-        ({"rows": [{"scenario": "s", "arm": "a", "quantity": "task", "metric": "auc", "value": "NaN",
-                    "low": 0.1, "high": 0.2, "n_runs": 2}]}, "rows[0].value must be a finite number, got nan"),
-        ({"rows": [{"scenario": "s", "arm": "a", "quantity": "task", "metric": "auc", "value": "0.5",
-                    "low": 0.1, "high": 0.2, "n_runs": 2}]}, "rows[0].value must be a finite number, got '0.5'"),
-        ({"rows": [{"scenario": "s", "arm": "a", "quantity": "task", "metric": "auc", "value": 0.5,
-                    "low": True, "high": 0.2, "n_runs": 2}]}, "rows[0].low must be a finite number, got True"),
-        ({"rows": [{"scenario": "s", "arm": "a", "quantity": "task", "metric": "auc", "value": 0.5,
-                    "low": 0.1, "high": 0.2, "n_runs": 0}]}, "rows[0].n_runs must be a positive integer, got 0"),
-        ({"rows": [{"scenario": "s", "arm": "a", "quantity": "task", "metric": "transfer_ratio", "value": 2.0,
-                    "low": 1.0, "high": 3.0, "n_runs": 2}]}, "rows[0].metric 'transfer_ratio' is not gated"),
+        ({"rows": [_reference_row(value="NaN")]}, "rows[0].value must be a finite number, got nan"),
+        ({"rows": [_reference_row(value="0.5")]}, "rows[0].value must be a finite number, got '0.5'"),
+        ({"rows": [_reference_row(low=True)]}, "rows[0].low must be a finite number, got True"),
+        ({"rows": [_reference_row(n_runs=0)]}, "rows[0].n_runs must be a positive integer, got 0"),
+        ({"rows": [_reference_row(metric="transfer_ratio")]}, "rows[0].metric 'transfer_ratio' is not gated"),
         ({"budget": {"epochs": 2}}, "budget.test_episodes must be a positive integer, got None"),
         ({"matrix": "smoke"}, "this reference is for matrix 'smoke', not 'ci'"),
     ],
-)  # fmt: skip
+)
 def test_a_reference_that_would_let_anything_pass_is_refused(tmp_path, changes, message):
     from modbench.analysis.regress import read_reference
     from modbench.core.errors import ModbenchError

@@ -56,6 +56,17 @@ def test_an_arm_budget_replaces_the_matrix_budget_for_that_arm_only(tmp_path):
     assert matrix.manifest()["arm_budget"]["ddpg_her-scratch"]["epochs"] == 9
 
 
+def test_a_matrix_narrowed_to_scenarios_or_arms_runs_only_those_and_refuses_unknown_names():
+    matrix = load_matrix("ci")
+    narrowed = matrix.with_scenarios(["thesis-s2"]).with_arms(["mddpg-from-reach"])
+    assert {(r.scenario, r.arm) for r in narrowed.runs()} == {("thesis-s2", "mddpg-from-reach")}
+    assert {r.key for r in narrowed.runs()} <= {r.key for r in matrix.runs()}  # the same runs, not others
+    with pytest.raises(ModbenchError, match=r"scenario\(s\) \['thesis-s9'\]; it has: thesis-s1, thesis-s2"):
+        matrix.with_scenarios(["thesis-s9"])
+    with pytest.raises(ModbenchError, match=r"unknown arm\(s\) \['finetune'\]"):
+        matrix.with_arms(["finetune"])  # a thesis arm, but not one of this matrix
+
+
 def test_run_keys_are_deterministic_and_change_with_the_config():
     first, second = load_matrix("smoke").runs(), load_matrix("smoke").runs()
     assert [r.key for r in first] == [r.key for r in second]
