@@ -146,7 +146,7 @@ def test_report_cli_errors_are_one_line(tmp_path, capsys):
 
 def test_regress_refuses_a_bad_reference_before_running(tmp_path, capsys):
     bad = tmp_path / "ref.json"
-    bad.write_text(json.dumps({"format": 1, "rows": [{"metric": "auc"}]}))
+    bad.write_text(json.dumps({"format": 1, "budget": {"test_episodes": 10}, "rows": [{"metric": "auc"}]}))
     assert (
         main(["regress", "--profile", "smoke", "--reference", str(bad), "--results", str(tmp_path / "r")])
         == 2
