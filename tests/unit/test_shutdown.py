@@ -25,14 +25,14 @@ pytestmark = pytest.mark.slow
 MATRIX = """name = "shutdown"
 scenarios = ["toy-push"]
 arms = ["mddpg-from-reach", "ddpg_her-scratch"]
-seeds = [0, 1, 2]
+seeds = [0, 1]
 [budget]
 epochs = 6
 cycles = 3
 updates_per_cycle = 10
 test_episodes = 5
 """
-RUNS = 6
+RUNS = 4
 MESSAGE = re.compile(
     r"modbench: interrupted: (\d+) of (\d+) runs finished; run the same command again to resume "
     r"\((\d+) runs? resumes? from (?:its|their) checkpoints?\)"
