@@ -73,7 +73,7 @@ def test_the_campaign_readme_quotes_the_reports_tables():
     readme = (campaign / "README.md").read_text(encoding="utf-8").splitlines()
     for scenario in (folder for folder in REPORTED if folder.parent == campaign):
         report = (scenario / "tables.md").read_text(encoding="utf-8").splitlines()
-        assert _paste_tool().paste(readme, report) == readme, (
+        assert _paste_tool().paste(readme, report, scenario.name) == readme, (
             f"rerun tools/paste_campaign_tables.py --scenario {scenario.name}"
         )
 
