@@ -78,11 +78,15 @@ def test_the_campaign_readme_quotes_the_reports_tables():
         )
 
 
-def test_pasting_replaces_a_stale_table_and_refuses_a_missing_one():
+def test_pasting_replaces_a_stale_table_in_its_scenarios_section_only_and_refuses_a_missing_one():
     paste = _paste_tool().paste
     report = ["# t", "", "| Arm | x |", "|---|---|", "| a | 2 |", "| b | 3 |"]
-    stale = ["intro", "| Arm | x |", "|---|---|", "| a | 1 |", "", "after"]
-    fresh = ["intro", "| Arm | x |", "|---|---|", "| a | 2 |", "| b | 3 |", "", "after"]
-    assert paste(stale, report) == fresh
-    with pytest.raises(SystemExit, match="no README table has the header"):
-        paste(["no tables here"], report)
+    other = ["## Scenario 2 results (`s2/`)", "| Arm | x |", "|---|---|", "| c | 9 |", ""]
+    heading = "## Scenario 1 results (`s1/`)"
+    stale = [*other, heading, "intro", "| Arm | x |", "|---|---|", "| a | 1 |", "", "after"]
+    fresh = [*other, heading, "intro", "| Arm | x |", "|---|---|", "| a | 2 |", "| b | 3 |", "", "after"]
+    assert paste(stale, report, "s1") == fresh  # the s2 table with the same header is left as it was
+    with pytest.raises(SystemExit, match="no table of the s1 section has the header"):
+        paste([heading, "no tables here"], report, "s1")
+    with pytest.raises(SystemExit, match="needs one '## ' heading with"):
+        paste(stale, report, "s3")
