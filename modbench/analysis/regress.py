@@ -10,8 +10,8 @@ its value falls below the reference's value by more than the tolerance, the larg
   between two success rates measured on one evaluation's test episodes over the arm's seeds, at
   the worst case p = 0.5. Two machines whose CPUs round differently (another BLAS kernel, another
   vector width) diverge within an episode and then train on other data, so the same code and
-  seeds give another draw of every curve; at the ``ci`` budget (10 test episodes, 2 seeds) that
-  draw can move a success rate by 0.3, and only larger drops are evidence of a regression.
+  seeds give another draw of every curve; at the ``ci`` budget (10 test episodes, 2 seeds) two
+  standard errors of that comparison are 0.32, and only larger drops are evidence of a regression.
 
 Gated are the metrics on the success scale where higher is better (jumpstart, area, asymptotic
 performance, forward transfer) and which are defined in the reference. The transfer ratio is
