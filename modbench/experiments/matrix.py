@@ -134,20 +134,20 @@ class Matrix:
         valid = sorted(
             {a.name for s in self.scenarios for a in s.arms if self.arms is None or a.name in self.arms}
         )
-        unknown = [a for a in arms if a not in valid]
-        if unknown:
-            raise ModbenchError(f"matrix {self.name}: unknown arm(s) {unknown}; it has: {', '.join(valid)}")
+        self._refuse_unknown("arm", arms, valid)
         return dataclasses.replace(self, arms=tuple(arms))
 
     def with_scenarios(self, names: list[str]) -> Matrix:
         """The same matrix keeping only the scenarios ``names``, in the matrix's order."""
-        valid = [s.name for s in self.scenarios]
+        self._refuse_unknown("scenario", names, [s.name for s in self.scenarios])
+        return dataclasses.replace(self, scenarios=tuple(s for s in self.scenarios if s.name in names))
+
+    def _refuse_unknown(self, kind: str, names: list[str], valid: list[str]) -> None:
+        """One line naming those of ``names`` that are not ``valid`` (names of this matrix's ``kind``)."""
         unknown = [n for n in names if n not in valid]
         if unknown:
-            raise ModbenchError(
-                f"matrix {self.name}: unknown scenario(s) {unknown}; it has: {', '.join(valid)}"
-            )
-        return dataclasses.replace(self, scenarios=tuple(s for s in self.scenarios if s.name in names))
+            known = ", ".join(valid)
+            raise ModbenchError(f"matrix {self.name}: unknown {kind}(s) {unknown}; it has: {known}")
 
     def without_transfer(self) -> Matrix:
         """The same matrix with every M-DDPG arm learning from scratch (transfer ``none``, no
