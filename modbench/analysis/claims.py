@@ -2,15 +2,24 @@
 
 Each claim cites where the thesis makes it and is marked with one status:
 
-- ``held`` / ``not held``: decided by the measured metrics;
-- ``not yet measured``: the scenario or its arms are not in these results, or the metric is
-  undefined here (e.g. nobody reached 60% success);
-- ``not measured at this budget``: the results ran fewer epochs than the thesis' 50, so a claim
-  about what happens within 50 epochs cannot be judged (what was measured is still shown);
-- ``not decided: intervals overlap``: the Scenario 2 ordering claim, when the two arms'
-  intervals (``modbench.analysis.stats``) overlap or are missing (1 seed);
+- ``held`` / ``not held``: decided by the measured metrics, with at least ``MIN_SEEDS_FOR_CI`` (5,
+  the thesis' count) seeds on each side;
+- ``indicative (n=k)``: the same reading with fewer seeds (k: the fewest of any arm it reads);
+- ``not yet measured``: the scenario or its arms are not in these results, the metric is undefined
+  here (nobody reached 60% success), a censoring bound points the wrong way, or "both scenarios"
+  without both of them at one protocol;
+- ``not measured: runs stopped at the threshold``: an asymptote or variance claim on arms whose runs
+  did not all go, without the stop rule, to one common horizon (the stop rule fires on a high
+  evaluation, so a stopped run's end says nothing about its asymptote);
+- ``not decided: intervals overlap``: the Scenario 2 ordering claim, when the two arms' intervals
+  (``modbench.analysis.stats``) overlap or are missing (1 seed);
 - ``not measured: needs >= 5 seeds``: the variance claim, which a spread over 2-4 seeds cannot
   support.
+
+The thesis states no epoch budget (section 5.1 gives the epoch, the test episodes and the 5 seeds),
+so no claim cites one; each says the horizon its arms were measured at. A bound on a reduction that
+comes from runs that never reached 60% (counted at their cap) is a censoring bound, not a
+confidence bound.
 
 Which scenario of the results stands for which of the thesis', and which of its arms the claims
 judge, is data: the scenario's ``thesis`` table (``modbench.experiments.scenarios``). ``thesis_claims``
@@ -25,18 +34,22 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from modbench.analysis.results import TASK, ResultSet, ScenarioInfo
-from modbench.analysis.rows import MetricRow, find_row
-from modbench.analysis.stats import MIN_SEEDS_FOR_CI
+from modbench.analysis.results import TASK, ArmCurves, ResultSet, ScenarioInfo
+from modbench.analysis.rows import MetricRow, find_row, own_auc
+from modbench.analysis.stats import MIN_SEEDS_FOR_CI, interval_label, seed_interval
 
 HELD, NOT_HELD, NOT_MEASURED = "held", "not held", "not yet measured"
-AT_BUDGET = "not measured at this budget"
+STOPPED = "not measured: runs stopped at the threshold"
 OVERLAP = "not decided: intervals overlap"
 FEW_SEEDS = f"not measured: needs >= {MIN_SEEDS_FOR_CI} seeds"
-THESIS_EPOCHS = 50  # the thesis trained every arm for up to 50 epochs
 FULLY_LEARNED, STAYED_BELOW = 0.9, 0.7
 SCENARIOS_SOURCE = "Chen 2020, section 5.2"  # the transfer scenarios and their results
 HEADLINE_SOURCE = "Chen 2020, abstract and section 5.2"  # the 75% average reduction
+
+
+def indicative(n: int) -> str:
+    """The status of a claim read at ``n`` < 5 seeds."""
+    return f"indicative (n={n})"
 
 
 @dataclass(frozen=True)
@@ -52,16 +65,21 @@ class Claim:
         return {HELD: "held", NOT_HELD: "not-held"}.get(self.status, "undecided")
 
 
-def _judged(
-    results: ResultSet, text: str, measured: str, status: str, source: str = SCENARIOS_SOURCE
-) -> Claim:
-    """A claim whose scenario is in the results, with the budget it was measured at: ``not
-    measured at this budget`` below the thesis' 50 epochs."""
-    epochs = results.budget.get("epochs")
-    if isinstance(epochs, int) and epochs >= THESIS_EPOCHS:
-        return Claim(text, f"{measured} (after {epochs} epochs)", status, source)
-    shown = "an unknown number" if epochs is None else epochs
-    return Claim(text, f"{measured} (after {shown} of the thesis' {THESIS_EPOCHS} epochs)", AT_BUDGET, source)
+def _seeds_status(status: str, fewest: int) -> str:
+    """``status`` when the fewest seeds of any arm read is at least 5, else ``indicative (n=k)``."""
+    return status if fewest >= MIN_SEEDS_FOR_CI else indicative(fewest)
+
+
+def _horizon_problem(arms: list[ArmCurves]) -> str | None:
+    """Why the asymptotes of ``arms`` cannot be compared (None: they can): a run the stop rule
+    ended, or runs that went to different horizons."""
+    stopped = [f"{a.arm} ({int(a.stopped.sum())} of {len(a.seeds)})" for a in arms if a.stopped.any()]
+    if stopped:
+        return f"stopped at the threshold: {', '.join(stopped)}"
+    horizons = sorted({float(a.epochs[int(n) - 1]) for a in arms for n in a.evaluated})
+    if len(horizons) > 1:
+        return f"runs went to different horizons ({', '.join(f'{h:g}' for h in horizons)} epochs)"
+    return None
 
 
 def _thesis_scenario(results: ResultSet, number: int) -> ScenarioInfo | None:
@@ -78,10 +96,30 @@ def _transfer_arms(results: ResultSet, info: ScenarioInfo) -> list[str]:
     return [arm for arm in arms if results.arm(info.name, arm) is not None]
 
 
+LOWER_BOUND, UPPER_BOUND = "(at least this)", "(at most this)"  # in ttt_reduction notes (rows)
+
+
+def _protocol(results: ResultSet, scenario: str, arms: list[str]) -> set[str]:
+    """The budgets (without their epochs: arms may have caps of their own) ``arms`` ran at."""
+    return {
+        repr(sorted((k, v) for k, v in (c.get("budget") or {}).items() if k != "epochs"))
+        for c in results.configs
+        if c.get("scenario") == scenario and c.get("arm") in arms
+    }
+
+
 def _reduction_claim(
     results: ResultSet, rows: list[MetricRow], numbers: list[int], at_least: float, text: str, source: str
 ) -> Claim:
     infos = [info for n in numbers if (info := _thesis_scenario(results, n)) is not None]
+    if len(numbers) > 1:  # "both scenarios": both in these results, at one protocol
+        if len(infos) < len(numbers):
+            here = ", ".join(i.name for i in infos) or "neither"
+            wanted = f"needs thesis Scenarios 1 and 2 in these results (here: {here})"
+            return Claim(text, wanted, NOT_MEASURED, source)
+        protocols = set().union(*(_protocol(results, i.name, _transfer_arms(results, i)) for i in infos))
+        if len(protocols) > 1:
+            return Claim(text, "the two scenarios ran at different protocols", NOT_MEASURED, source)
     found = [
         (info.name, arm, find_row(rows, info.name, arm, TASK, "ttt_reduction"))
         for info in infos
@@ -90,19 +128,21 @@ def _reduction_claim(
     if not found:
         wanted = " and ".join(f"thesis Scenario {n}" for n in numbers)
         return Claim(text, f"{wanted} not in these results", NOT_MEASURED, source)
-    parts, values, undefined, bounds = [], [], False, []
+    parts, values, undefined, bounds, fewest = [], [], False, [], math.inf
     for s, arm, row in found:
         if row is None or not np.isfinite(row.value):
             undefined = True
-            parts.append(f"{s} {arm}: undefined (60% not reached within the budget)")
+            parts.append(f"{s} {arm}: undefined (60% not reached within the caps)")
             continue
-        kind = "≥ " if "lower bound" in row.note else "≤ " if "upper bound" in row.note else ""
+        kind = "≥ " if LOWER_BOUND in row.note else "≤ " if UPPER_BOUND in row.note else ""
         bounds.append(kind)
         values.append(row.value)
-        parts.append(f"{s} {arm}: {kind}{row.value:.0%}")
+        fewest = min(fewest, row.n_runs, row.n_reference)
+        censoring = " (a censoring bound)" if kind else ""
+        parts.append(f"{s} {arm}: {kind}{row.value:.0%}{censoring}, n={row.n_runs} vs {row.n_reference}")
     measured = "; ".join(parts)
     if undefined:
-        return _judged(results, text, measured, NOT_MEASURED, source)
+        return Claim(text, measured, NOT_MEASURED, source)
     mean = float(np.mean(values))
     if len(values) > 1:
         measured += f"; mean {mean:.0%}"
@@ -113,8 +153,8 @@ def _reduction_claim(
     elif mean <= at_least and all(b in ("", "≤ ") for b in bounds):
         status = NOT_HELD
     else:
-        status = NOT_MEASURED
-    return _judged(results, text, measured, status, source)
+        return Claim(text, measured + "; the censoring bounds cannot decide it", NOT_MEASURED, source)
+    return Claim(text, measured, _seeds_status(status, int(fewest)), source)
 
 
 def _fully_learned(results: ResultSet, rows: list[MetricRow]) -> Claim:
@@ -124,24 +164,30 @@ def _fully_learned(results: ResultSet, rows: list[MetricRow]) -> Claim:
     )
     info = _thesis_scenario(results, 1)
     arms = _transfer_arms(results, info) if info else []
-    scratch = (
-        find_row(rows, info.name, info.reference, TASK, "asymptotic") if info and info.reference else None
-    )
-    if info is None or not arms or scratch is None:
+    reference = results.arm(info.name, info.reference) if info and info.reference else None
+    if info is None or not arms or reference is None:
         return Claim(
             text, "thesis Scenario 1 with M-DDPG and DDPG+HER arms not in these results", NOT_MEASURED
         )
-    mddpg = [find_row(rows, info.name, a, TASK, "asymptotic") for a in arms]
-    values = {a: r.value for a, r in zip(arms, mddpg, strict=True) if r is not None}
-    measured = ", ".join(f"{a} {v:.2f}" for a, v in values.items()) + f"; DDPG+HER {scratch.value:.2f}"
-    held = all(v >= FULLY_LEARNED for v in values.values()) and scratch.value < STAYED_BELOW
-    return _judged(results, text, measured, HELD if held else NOT_HELD)
+    curves = [c for a in arms if (c := results.arm(info.name, a)) is not None]
+    problem = _horizon_problem([*curves, reference])
+    if problem is not None:
+        return Claim(text, problem, STOPPED)
+    values = {c.arm: float(c.own_last(TASK).mean()) for c in curves}
+    scratch = float(reference.own_last(TASK).mean())
+    horizon = float(reference.epochs[int(reference.evaluated[0]) - 1])
+    measured = ", ".join(f"{a} {v:.2f}" for a, v in values.items()) + f"; DDPG+HER {scratch:.2f}"
+    measured += f" (own last evaluations at epoch {horizon:g})"
+    held = all(v >= FULLY_LEARNED for v in values.values()) and scratch < STAYED_BELOW
+    fewest = min(len(c.seeds) for c in [*curves, reference])
+    return Claim(text, measured, _seeds_status(HELD if held else NOT_HELD, fewest))
 
 
-def _with_interval(row: MetricRow) -> str:
-    if not (math.isfinite(row.low) and math.isfinite(row.high)):
-        return f"{row.value:.3f} ({row.interval_label or 'no interval'})"
-    return f"{row.value:.3f} [{row.low:.3f}, {row.high:.3f}] ({row.interval_label})"
+def _with_interval(stats: tuple[float, float, float], label: str) -> str:
+    value, low, high = stats
+    if not (math.isfinite(low) and math.isfinite(high)):
+        return f"{value:.3f} ({label})"
+    return f"{value:.3f} [{low:.3f}, {high:.3f}] ({label})"
 
 
 def _reach_worse_in_s2(results: ResultSet, rows: list[MetricRow]) -> Claim:
@@ -153,28 +199,35 @@ def _reach_worse_in_s2(results: ResultSet, rows: list[MetricRow]) -> Claim:
     if info is None or info.thesis is None:
         return Claim(text, "thesis Scenario 2 not in these results", NOT_MEASURED)
     role = info.thesis
-    reach = find_row(rows, info.name, role.from_reach, TASK, "auc")
-    pnp = find_row(rows, info.name, role.from_other, TASK, "auc")
+    reach, pnp = results.arm(info.name, role.from_reach), results.arm(info.name, role.from_other)
     if reach is None or pnp is None:
         return Claim(
             text,
             f"{info.name} arms {role.from_reach} and {role.from_other} not both in these results",
             NOT_MEASURED,
         )
-    measured = f"from Reach {_with_interval(reach)}, from PnP {_with_interval(pnp)}"
-    bounds = (reach.low, reach.high, pnp.low, pnp.high)
+    points = min(reach.own_points(), pnp.own_points())  # the epochs every run of both evaluated
+    reach_auc = seed_interval(own_auc(reach, TASK, points))
+    pnp_auc = seed_interval(own_auc(pnp, TASK, points))
+    measured = (
+        f"from Reach {_with_interval(reach_auc, interval_label(len(reach.seeds)))}, "
+        f"from PnP {_with_interval(pnp_auc, interval_label(len(pnp.seeds)))}, "
+        f"over epochs 0-{reach.epochs[points - 1]:g}"
+    )
+    bounds = (*reach_auc[1:], *pnp_auc[1:])
     if not all(math.isfinite(b) for b in bounds):
-        return _judged(results, text, measured + " (1 seed: no interval to separate)", OVERLAP)
-    if reach.high < pnp.low:
-        return _judged(results, text, measured, HELD)
-    if reach.low > pnp.high:
-        return _judged(results, text, measured, NOT_HELD)
-    return _judged(results, text, measured, OVERLAP)
+        return Claim(text, measured + " (1 seed: no interval to separate)", OVERLAP)
+    fewest = min(len(reach.seeds), len(pnp.seeds))
+    if reach_auc[2] < pnp_auc[1]:
+        return Claim(text, measured, _seeds_status(HELD, fewest))
+    if reach_auc[1] > pnp_auc[2]:
+        return Claim(text, measured, _seeds_status(NOT_HELD, fewest))
+    return Claim(text, measured, OVERLAP)
 
 
 def _lower_variance(results: ResultSet) -> Claim:
     text = "M-DDPG has lower variance across seeds than DDPG+HER (std of the final task success)"
-    pairs = []
+    pairs, problems = [], []
     for info in filter(None, (_thesis_scenario(results, 1), _thesis_scenario(results, 2))):
         s = info.name
         scratch = results.arm(s, info.reference) if info.reference else None
@@ -182,19 +235,28 @@ def _lower_variance(results: ResultSet) -> Claim:
             continue
         for arm in _transfer_arms(results, info):
             curves = results.arm(s, arm)
-            if curves is not None and len(curves.seeds) >= 2:
-                pairs.append(
-                    (s, arm, curves.success[:, -1].std(), scratch.success[:, -1].std(),
-                     min(len(curves.seeds), len(scratch.seeds)))
-                )  # fmt: skip
+            if curves is None or len(curves.seeds) < 2:
+                continue
+            problem = _horizon_problem([curves, scratch])
+            if problem is not None:
+                problems.append(f"{s}: {problem}")
+                continue
+            pairs.append(
+                (s, arm, curves.own_last(TASK).std(), scratch.own_last(TASK).std(),
+                 min(len(curves.seeds), len(scratch.seeds)))
+            )  # fmt: skip
+    if problems and not pairs:
+        return Claim(text, "; ".join(problems), STOPPED)
     if not pairs:
         return Claim(text, "needs both arms with at least 2 seeds in a thesis scenario", NOT_MEASURED)
     measured = "; ".join(f"{s} {arm}: {a:.3f} vs {b:.3f} (n={n})" for s, arm, a, b, n in pairs)
+    if problems:
+        measured += "; " + "; ".join(problems)
     if any(n < MIN_SEEDS_FOR_CI for *_, n in pairs):
-        return _judged(results, text, measured, FEW_SEEDS)
+        return Claim(text, measured, FEW_SEEDS)
     if all(a == 0 and b == 0 for _, _, a, b, _ in pairs):
-        return _judged(results, text, measured + " (no spread on either side)", NOT_MEASURED)
-    return _judged(results, text, measured, HELD if all(a < b for _, _, a, b, _ in pairs) else NOT_HELD)
+        return Claim(text, measured + " (no spread on either side)", NOT_MEASURED)
+    return Claim(text, measured, HELD if all(a < b for _, _, a, b, _ in pairs) else NOT_HELD)
 
 
 def thesis_claims(results: ResultSet, rows: list[MetricRow]) -> list[Claim]:

@@ -6,11 +6,16 @@ arm, with curves of shape ``(n_runs, n_points)``, and lists the runs that are mi
 failed, corrupted). ``modbench.analysis.rows`` turns these arrays into metric tables.
 
 Runs ended early by the budget's stop rule (``stop_at_success``) have fewer evaluations than the
-others. Curve-shape metrics (asymptotic, AUC, the curves) need one grid per arm: a stopped run's
-last evaluation is carried forward to the budget's last epoch (what the stop rule assumes: the
-run had got there). Time to threshold uses each run's own evaluations only (``ArmCurves.measured``),
-and a run the stop rule ended at a success level at or above the threshold counts as having
-reached it at its stopping epoch. Runs shorter for any other reason are cut to the shortest.
+others. The arrays keep one grid per arm, a stopped run's last evaluation carried forward to the
+budget's last epoch, for drawing only (the plots mark such curves). Every statistic reads each
+run's own evaluations: the asymptote is the mean of each run's own last evaluations
+(``ArmCurves.own_last``), the area under the curve covers the epochs every compared run evaluated
+(``ArmCurves.own_points``), and time to threshold uses ``ArmCurves.measured``, a run the stop rule
+ended at a success level at or above the threshold counting as having reached it at its stopping
+epoch. Runs shorter for any other reason are cut to the shortest.
+
+A module is identified by its task, the content of its decomposition (``ArmCurves.modules_digest``:
+modules and graph) and its name: two arms compare a module only when all three are equal.
 """
 
 from __future__ import annotations
@@ -25,6 +30,7 @@ import numpy as np
 from modbench.analysis import metrics
 from modbench.core.errors import ModbenchError
 from modbench.core.files import read_json
+from modbench.core.spec import TaskSpec
 from modbench.core.validate import is_plain_name
 from modbench.experiments.scenarios import THESIS_KEYS, ThesisRole
 from modbench.experiments.store import (
@@ -42,6 +48,7 @@ REFERENCE_AGENT = "ddpg_her"  # each scenario's arms are compared with its DDPG+
 TASK = "task"  # the quantity "test success of the whole task"; other quantities are module names
 ASYMPTOTE_LAST = 3  # evaluations averaged for the asymptotic performance
 JUMPSTART_FIRST = 1  # evaluations averaged for the jumpstart (epoch 0: before any training)
+PUSH_SKILLS = ("push", "slide")  # manipulation skills whose approach side matters (``behind/<module>``)
 STOP_RULE = "stop_at_success"  # the budget key of the stop rule (modbench.learn.agents.Budget)
 COMPARISONS = ("jumpstart", "transfer_ratio", "forward_transfer", "ttt_reduction")  # arm against arm
 TWIN_SUFFIX = "_vs_twin"  # comparisons with the arm's untransferred twin: jumpstart_vs_twin, ...
@@ -68,6 +75,7 @@ class ArmCurves:
     returns: np.ndarray  # (n_runs, n_points) mean test return
     modules: dict[str, np.ndarray]  # module name -> (n_runs, n_points) module success
     wall_s: np.ndarray  # (n_runs,) wall seconds of each run's target phase
+    wall: np.ndarray  # (n_runs, n_points) wall seconds at each evaluation (carried forward as the curves)
     pretraining_steps: np.ndarray  # (n_runs,) env steps spent on source tasks before the target (0: none)
     evaluated: np.ndarray  # (n_runs,) evaluations each run has; its later columns are carried forward
     stopped: np.ndarray  # (n_runs,) bool: ended before the budget's last epoch by the stop rule
@@ -76,6 +84,8 @@ class ArmCurves:
     #: object (``behind/<module>`` columns; modules of tasks with an object, runs that record it)
     behind: dict[str, np.ndarray] = field(default_factory=dict)
     run_dirs: tuple[Path, ...] = ()  # the runs' folders, in seed order
+    decomposition: str = ""  # the name of the decomposition its modules come from ("": unknown)
+    modules_digest: str = ""  # ``TaskSpec.modules_digest`` of that decomposition ("": unknown)
 
     def quantity(self, name: str) -> np.ndarray:
         """``(n_runs, n_points)`` curves of ``name`` for curve-shape metrics (stopped runs carried on)."""
@@ -86,6 +96,32 @@ class ArmCurves:
         curves = self.quantity(name).copy()
         curves[np.arange(curves.shape[1])[None, :] >= self.evaluated[:, None]] = np.nan
         return curves
+
+    def own_window(self) -> np.ndarray:
+        """``(n_runs,)`` how many of each run's own last evaluations its asymptote averages: the
+        last ``ASYMPTOTE_LAST``, fewer on a run that short (never epoch 0 alone unless it is the
+        only evaluation)."""
+        return np.minimum(ASYMPTOTE_LAST, np.maximum(1, self.evaluated - 1))
+
+    def own_last(self, name: str) -> np.ndarray:
+        """``(n_runs,)`` the mean of each run's own last ``own_window()`` evaluations of ``name``
+        (never a carried-forward value)."""
+        return self.own_last_of(self.quantity(name))
+
+    def own_last_of(self, curves: np.ndarray) -> np.ndarray:
+        """``own_last`` of ``(n_runs, n_points)`` curves of this arm's grid (``behind``, ...)."""
+        ends, windows = self.evaluated, self.own_window()
+        return np.array(
+            [curves[i, n - k : n].mean() for i, (n, k) in enumerate(zip(ends, windows, strict=True))]
+        )
+
+    def own_points(self) -> int:
+        """The evaluations every run of the arm has of its own (epoch 0 included)."""
+        return int(self.evaluated.min())
+
+    def module_id(self, name: str) -> tuple[str, str, str]:
+        """What identifies module ``name`` of this arm: task, decomposition content and name."""
+        return (self.task, self.modules_digest, name)
 
     def reached_at_end(self, name: str, threshold: float) -> np.ndarray:
         """``(n_runs,)`` bool: runs the stop rule ended at a test success level ``>= threshold``."""
@@ -170,7 +206,8 @@ def load_result_set(root: Path) -> ResultSet:
             else:
                 info = read_json(run_dir / RUN_INFO_FILE) or {}
                 pretraining = int((info.get("pretraining") or {}).get("env_steps_total", 0))
-                finished = _FinishedRun(int(run["seed"]), config, rows, pretraining, run_dir)
+                decomposition = str(info.get("decomposition") or "")
+                finished = _FinishedRun(int(run["seed"]), config, rows, pretraining, run_dir, decomposition)
                 runs.setdefault((run["scenario"], run["arm"]), []).append(finished)
                 configs.append(config)
                 provenance.append(read_json(run_dir / PROVENANCE_FILE) or {})
@@ -304,6 +341,7 @@ class _FinishedRun:
     rows: list[dict[str, float]]
     pretraining_steps: int
     run_dir: Path
+    decomposition: str = ""  # as its run_info records it ("": not recorded)
 
 
 def _stopped_early(run: _FinishedRun) -> bool:
@@ -349,6 +387,7 @@ def _arm_curves(scenario: str, arm: str, found: list[_FinishedRun], notes: list[
             + (f", and a stopped run counts as having reached {metrics.THRESHOLD:.0%} at its last epoch"
                if counted else "")
         )  # fmt: skip
+    decomposition, spec = _decomposition_of(found[0], notes)
     longest = max(found, key=lambda run: len(run.rows))
     epochs, env_steps = _grid(longest.rows, n)
     module_names = [c.split("/", 1)[1] for c in found[0].rows[0] if c.startswith("success/")]
@@ -365,9 +404,37 @@ def _arm_curves(scenario: str, arm: str, found: list[_FinishedRun], notes: list[
         success=column("success_rate"), returns=column("mean_return"),
         modules={m: column(f"success/{m}") for m in module_names},
         wall_s=np.array([run.rows[-1]["wall_s"] for run in found]),
+        wall=column("wall_s"),
         pretraining_steps=np.array([run.pretraining_steps for run in found]),
         evaluated=np.array([min(len(run.rows), n) for run in found]),
         stopped=stopped, stop_at=stop_at,
-        behind={m: column(f"behind/{m}") for m in module_names if f"behind/{m}" in found[0].rows[0]},
+        behind={m: column(f"behind/{m}") for m in module_names
+                if f"behind/{m}" in found[0].rows[0] and (spec is None or _hands_to_a_push(spec, m))},
         run_dirs=tuple(run.run_dir for run in found),
+        decomposition=decomposition, modules_digest=spec.modules_digest if spec is not None else "",
     )  # fmt: skip
+
+
+def _hands_to_a_push(spec: TaskSpec, module: str) -> bool:
+    """Whether ``module`` hands over to a module that pushes or slides the object: the modules whose
+    hand-over side (``behind/<module>``) the report shows."""
+    successor = spec.successor(module) if module in spec.module_names else None
+    return successor is not None and spec.module(successor).skill in PUSH_SKILLS
+
+
+def _decomposition_of(run: _FinishedRun, notes: list[str]) -> tuple[str, TaskSpec | None]:
+    """The decomposition of a run (run_info, else its settings, else its task's default) and its
+    task spec so decomposed, as its task is registered in this process (None: it is not)."""
+    from modbench.core.decompose import decomposed
+    from modbench.core.registry import task_spec
+
+    settings = run.config.get("settings") or {}
+    choice = run.decomposition or settings.get("decomposition")
+    try:
+        spec = decomposed(task_spec(str(run.config.get("task"))), None if choice is None else str(choice))
+    except ModbenchError as error:
+        notes.append(
+            f"{run.run_dir.name}: its modules cannot be identified ({error}); they are compared by name only"
+        )
+        return str(choice or ""), None
+    return spec.decomposition, spec

@@ -24,7 +24,9 @@ from modbench.analysis.results import (
     TWIN_SUFFIX,
     ArmCurves,
     ResultSet,
+    ScenarioInfo,
 )
+from modbench.analysis.sequential import sequential_decision
 from modbench.analysis.stats import (
     MIN_SEEDS_FOR_CI,
     NAN,
@@ -87,16 +89,16 @@ def metric_rows(
             twin_name = scenario.twins.get(arm_name)
             twin = results.arm(scenario.name, twin_name) if twin_name and twin_name != arm_name else None
             for quantity in (TASK, *arm.modules):
-                comparable = base is not None and _has(base, quantity)
+                comparable = base is not None and same_quantity(arm, base, quantity)
                 n_ref = len(base.seeds) if base is not None and comparable else 0
                 out += _arm_rows(arm, quantity, threshold, floor if quantity == TASK else None, n_ref)
                 if base is not None and comparable:
                     out += _comparison_rows(arm, base, quantity, threshold, "")
-                if twin is not None and _has(twin, quantity):
+                if twin is not None and same_quantity(arm, twin, quantity):
                     out += _comparison_rows(arm, twin, quantity, threshold, TWIN_SUFFIX)
                 for against in (b for a, b in scenario.compare if a == arm_name):
                     other = results.arm(scenario.name, against)
-                    if other is not None and _has(other, quantity):
+                    if other is not None and same_quantity(arm, other, quantity):
                         out += _comparison_rows(arm, other, quantity, threshold, pair_suffix(against))
     return out
 
@@ -116,10 +118,12 @@ class RunRow:
     wall_s: float  # wall seconds of its target phase
     stopped: bool  # ended by the stop rule before the budget's last epoch
     stop_at: float | None  # the stop rule's test success level (None: no stop rule)
-    asymptotic: float  # what the arm's "asymptotic" averages: the mean of its curve's last points
-    last_evaluations: tuple[float, ...]  # its own last evaluations (those ``asymptotic`` reads if it ran on)
+    asymptotic: float  # what the arm's "asymptotic" averages: the mean of its own last evaluations
+    last_evaluations: tuple[float, ...]  # those evaluations (``ArmCurves.own_window``: up to 3)
     ttt_epochs: float  # epochs to the threshold by the running mean; inf: not reached (censored)
     horizon_epochs: float  # the arm's budget in epochs: where a censored run is counted
+    wall_to_threshold_s: float  # wall seconds to the epoch it reached the threshold (not reached: to its end)
+    decomposition: str = ""  # its arm's decomposition and its content digest: "centre 0672a59e"
 
     def record(self) -> dict[str, Any]:
         return {
@@ -135,12 +139,12 @@ def run_rows(results: ResultSet, threshold: float = metrics.THRESHOLD) -> list[R
             arm = results.arm(scenario.name, arm_name)
             if arm is None:
                 continue
-            last = _asymptote_window(arm)
-            asymptote = metrics.asymptotic_performance(arm.success, last)
+            asymptote, window = arm.own_last(TASK), arm.own_window()
             ttt = _ttt(arm, TASK, arm.epochs, threshold, metrics.TTT_WINDOW)
             for i, seed in enumerate(arm.seeds):
                 n = int(arm.evaluated[i])
-                own = arm.success[i, max(0, n - last) : n]
+                own = arm.success[i, n - int(window[i]) : n]
+                at = int(np.searchsorted(arm.epochs, ttt[i])) if np.isfinite(ttt[i]) else n - 1
                 out.append(
                     RunRow(
                         scenario.name,
@@ -157,15 +161,38 @@ def run_rows(results: ResultSet, threshold: float = metrics.THRESHOLD) -> list[R
                         tuple(float(v) for v in own),
                         float(ttt[i]),
                         float(arm.epochs[-1]),
+                        float(arm.wall[i, min(at, n - 1)]),
+                        decomposition_label(arm),
                     )
                 )
     return out
 
 
-def _asymptote_window(arm: ArmCurves) -> int:
-    """The evaluations the asymptotic performance averages: the last ``ASYMPTOTE_LAST``, fewer on
-    a curve that short (never epoch 0 alone unless it is the only point)."""
-    return min(ASYMPTOTE_LAST, max(1, arm.success.shape[1] - 1))
+def decomposition_label(arm: ArmCurves) -> str:
+    """The arm's decomposition by name and content digest (``centre 0672a59e``), for tables."""
+    return " ".join(part for part in (arm.decomposition, arm.modules_digest) if part) or "unknown"
+
+
+def last_label(*arms: ArmCurves) -> str:
+    """How many own evaluations the arms' asymptotes average, for a label: "last 3 evaluations",
+    or, where a run has fewer, "last 2 evaluations" / "last 1-3 evaluations"."""
+    windows = sorted({int(k) for arm in arms for k in arm.own_window()}) or [ASYMPTOTE_LAST]
+    shown = f"{windows[0]}" if len(windows) == 1 else f"{windows[0]}-{windows[-1]}"
+    return f"last {shown} evaluation{'s' if windows[-1] > 1 else ''}"
+
+
+def own_auc(arm: ArmCurves, quantity: str, points: int) -> np.ndarray:
+    """``(n_runs,)`` the area under each run's curve of ``quantity`` over its first ``points``
+    evaluations (at most ``ArmCurves.own_points``: its own, never a carried-forward one)."""
+    return metrics.area_under_curve(arm.quantity(quantity)[:, :points], arm.env_steps[:points])
+
+
+def _auc_note(arm: ArmCurves, points: int) -> str:
+    """The note of an area over fewer evaluations than the arm's grid: the epochs it covers."""
+    if points >= arm.epochs.size:
+        return ""
+    last = arm.epochs[points - 1]
+    return f"over epochs 0-{last:g}, the evaluations every compared run has (runs stopped early)"
 
 
 def pair_suffix(against: str) -> str:
@@ -173,8 +200,21 @@ def pair_suffix(against: str) -> str:
     return f"{PAIR_SUFFIX}{against}"
 
 
-def _has(arm: ArmCurves, quantity: str) -> bool:
-    return quantity == TASK or quantity in arm.modules
+def same_quantity(arm: ArmCurves, other: ArmCurves, quantity: str) -> bool:
+    """Whether ``other`` measures ``quantity`` as ``arm`` does: the task, or the same module (task,
+    decomposition content and name: ``ArmCurves.module_id``)."""
+    if quantity == TASK:
+        return True
+    return (
+        quantity in arm.modules
+        and quantity in other.modules
+        and (arm.module_id(quantity) == other.module_id(quantity))
+    )
+
+
+def unmatched_modules(arm: ArmCurves, other: ArmCurves) -> list[str]:
+    """The modules of ``arm`` that ``other`` does not have (by ``ArmCurves.module_id``)."""
+    return [m for m in arm.modules if not same_quantity(arm, other, m)]
 
 
 def _ttt(arm: ArmCurves, quantity: str, x: np.ndarray, threshold: float, window: int) -> np.ndarray:
@@ -187,18 +227,26 @@ def _arm_rows(
     arm: ArmCurves, quantity: str, threshold: float, floor: float | None, n_ref: int
 ) -> list[MetricRow]:
     curves, n = arm.quantity(quantity), len(arm.seeds)
-    auc = metrics.area_under_curve(curves, arm.env_steps)
-    asymptote = metrics.asymptotic_performance(curves, _asymptote_window(arm))
+    points = arm.own_points()
+    auc, auc_note = own_auc(arm, quantity, points), _auc_note(arm, points)
+    asymptote = arm.own_last(quantity)
+    own_fewer = arm.stopped.any() or bool((arm.own_window() < ASYMPTOTE_LAST).any())
+    asymptote_note = f"each run's own {last_label(arm)}" if own_fewer else ""
 
     def row(metric: str, stats: Interval, note: str = "", label: str = "", censored: int = 0) -> MetricRow:
         label = label or interval_label(n)
         return MetricRow(arm.scenario, arm.arm, quantity, metric, *stats, n, n_ref, note, label, "", censored)
 
-    rows = [row("asymptotic", seed_interval(asymptote)), row("auc", seed_interval(auc))]
+    rows = [
+        row("asymptotic", seed_interval(asymptote), asymptote_note),
+        row("auc", seed_interval(auc), auc_note),
+    ]
     if floor is not None:
         note = f"above the floor {floor:.3f}: (success - floor) / (1 - floor)"
-        for metric, values in (("asymptotic_above_floor", asymptote), ("auc_above_floor", auc)):
-            rows.append(row(metric, seed_interval(metrics.floor_adjusted(values, floor)), note))
+        for metric, values, extra in (("asymptotic_above_floor", asymptote, asymptote_note),
+                                      ("auc_above_floor", auc, auc_note)):  # fmt: skip
+            full = f"{note}; {extra}" if extra else note
+            rows.append(row(metric, seed_interval(metrics.floor_adjusted(values, floor)), full))
     horizon_epochs, horizon_steps = float(arm.epochs[-1]), float(arm.env_steps[-1])
     ttt_epochs = _ttt(arm, quantity, arm.epochs, threshold, metrics.TTT_WINDOW)
     ttt_steps = _ttt(arm, quantity, arm.env_steps, threshold, metrics.TTT_WINDOW)
@@ -247,14 +295,15 @@ def _comparison_rows(
             arm.scenario, arm.arm, quantity, f"{metric}{suffix}", *stats, n, n_ref, note, label, base.arm
         )
 
-    auc = metrics.area_under_curve(curves, arm.env_steps)
-    base_auc = metrics.area_under_curve(base_curves, base.env_steps)
+    points = min(arm.own_points(), base.own_points())
+    auc, base_auc = own_auc(arm, quantity, points), own_auc(base, quantity, points)
+    auc_note = _auc_note(arm, points) or _auc_note(base, points)
     first = metrics.initial_performance(curves, JUMPSTART_FIRST)
     base_first = metrics.initial_performance(base_curves, JUMPSTART_FIRST)
     rows = [row("jumpstart", two_sample_interval(first, base_first, _mean_difference))]
-    ratio_note = "" if base_auc.mean() > 0 else f"undefined: the area of {base.arm} is 0"
+    ratio_note = auc_note if base_auc.mean() > 0 else f"undefined: the area of {base.arm} is 0"
     rows.append(row("transfer_ratio", two_sample_interval(auc, base_auc, metrics.transfer_ratio), ratio_note))
-    ft_note = "" if base_auc.mean() < 1 else f"undefined: the area of {base.arm} is 1"
+    ft_note = auc_note if base_auc.mean() < 1 else f"undefined: the area of {base.arm} is 1"
     rows.append(
         row(
             "forward_transfer",
@@ -273,8 +322,10 @@ def _comparison_rows(
     stats = two_sample_interval(ttt, base_ttt, reduction_value)
     note = {
         "exact": "",
-        "lower bound": f"a lower bound: {base.arm} never reached {threshold:.0%} in some runs",
-        "upper bound": f"an upper bound: this arm never reached {threshold:.0%} in some runs",
+        "lower bound": f"a censoring bound (at least this): {base.arm} never reached {threshold:.0%} "
+        "in some runs, counted at its cap",
+        "upper bound": f"a censoring bound (at most this): this arm never reached {threshold:.0%} "
+        "in some runs, counted at its cap",
         "undefined": f"undefined: some runs of both arms never reached {threshold:.0%} "
         f"within {horizon_epochs:.0f} epochs",
     }[reduction.kind]
@@ -307,7 +358,6 @@ def handover_rows(results: ResultSet) -> list[HandoverRow]:
     """One ``HandoverRow`` per arm and module that records its hand-over side (``behind/<module>``)."""
     out = []
     for (scenario, arm_name), arm in sorted(results.arms.items()):
-        last = _asymptote_window(arm)
         for module, behind in arm.behind.items():
             handover = arm.modules[module]
             out.append(
@@ -316,13 +366,97 @@ def handover_rows(results: ResultSet) -> list[HandoverRow]:
                     arm_name,
                     module,
                     seed_interval(metrics.initial_performance(handover)),
-                    seed_interval(metrics.asymptotic_performance(handover, last)),
+                    seed_interval(arm.own_last(module)),
                     seed_interval(metrics.initial_performance(behind)),
-                    seed_interval(metrics.asymptotic_performance(behind, last)),
+                    seed_interval(arm.own_last_of(behind)),
                     len(arm.seeds),
                     interval_label(len(arm.seeds)),
                 )  # fmt: skip
             )
+    return out
+
+
+# --- the sequential decision over seeds (AdaStop) -------------------------------------------------
+
+SEEDS_PER_INTERIM = 5  # the thesis' seed count: one interim
+MAX_INTERIMS = 2  # so at most 10 seeds per arm before a pair is called equal
+
+
+@dataclass(frozen=True)
+class DecisionRow:
+    """The sequential decision (``modbench.analysis.sequential``) of one pair of a scenario on
+    epochs to the threshold, each run entered at its own horizon (cap) when it never got there."""
+
+    scenario: str
+    first: str
+    second: str
+    why: str  # "reference", "twin" or "declared": what puts the pair in the scenario's family
+    status: str  # "decided" or "continue"
+    verdict: str  # "faster" / "slower" (first against second) / "equal"; "" while it continues
+    reason: str
+    n_first: int
+    n_second: int
+    censored_first: int
+    censored_second: int
+    more_first: int  # seeds of first the next interim needs (0: decided, or waits for other arms)
+    more_second: int
+
+
+def decision_family(results: ResultSet, scenario: ScenarioInfo) -> list[tuple[str, str, str]]:
+    """The pairs a scenario's sequential decision covers, as ``(first, second, why)``: each arm it
+    judges against the reference and against its twin, and the declared pairs, among the arms with
+    runs. The arms it judges: a thesis scenario's two transfer arms (its claims'), else every arm."""
+    present = [a for a, _ in scenario.arms if results.arm(scenario.name, a) is not None]
+    judged = present
+    if scenario.thesis is not None:
+        judged = [a for a in (scenario.thesis.from_reach, scenario.thesis.from_other) if a in present]
+    family: list[tuple[str, str, str]] = []
+
+    def add(first: str, second: str | None, why: str) -> None:
+        if (
+            second
+            and second in present
+            and first != second
+            and not any({first, second} == {a, b} for a, b, _ in family)
+        ):
+            family.append((first, second, why))
+
+    for arm in judged:
+        add(arm, scenario.reference, "reference")
+    for arm in judged:
+        add(arm, scenario.twins.get(arm), "twin")
+    for first, second in scenario.compare:
+        if first in present:
+            add(first, second, "declared")
+    return family
+
+
+def decision_rows(results: ResultSet, threshold: float = metrics.THRESHOLD) -> list[DecisionRow]:
+    """Each scenario's family of pairs (``decision_family``) decided together by AdaStop over
+    seeds, family-wise error 0.05, in interims of ``SEEDS_PER_INTERIM`` seeds (at most
+    ``MAX_INTERIMS``), on each run's epochs to ``threshold`` (a censored run at its arm's cap)."""
+    out = []
+    for scenario in results.scenarios:
+        family = decision_family(results, scenario)
+        if not family:
+            continue
+        scores, censored = {}, {}
+        for arm_name in dict.fromkeys(a for first, second, _ in family for a in (first, second)):
+            arm = results.arm(scenario.name, arm_name)
+            assert arm is not None
+            ttt = _ttt(arm, TASK, arm.epochs, threshold, metrics.TTT_WINDOW)
+            scores[arm_name] = np.minimum(ttt, float(arm.epochs[-1]))
+            censored[arm_name] = int(metrics.censored_count(ttt))
+        decided = sequential_decision(
+            scores, [(a, b) for a, b, _ in family], SEEDS_PER_INTERIM, MAX_INTERIMS
+        )  # fmt: skip
+        for (first, second, why), c in zip(family, decided, strict=True):
+            out.append(
+                DecisionRow(
+                    scenario.name, first, second, why, c.status, c.verdict, c.reason, len(scores[first]),
+                    len(scores[second]), censored[first], censored[second], c.more_first, c.more_second,
+                )
+            )  # fmt: skip
     return out
 
 
@@ -335,14 +469,18 @@ def find_row(rows: list[MetricRow], scenario: str, arm: str, quantity: str, metr
 
 # --- aggregates across scenarios (rliable) ---------------------------------------------------------
 
-SCORES: dict[str, Callable[[ArmCurves], np.ndarray]] = {
-    "task success AUC": lambda a: metrics.area_under_curve(a.success, a.env_steps),
-    "module success AUC (mean over modules)": lambda a: (
-        np.mean([metrics.area_under_curve(c, a.env_steps) for c in a.modules.values()], axis=0)
-        if a.modules
-        else metrics.area_under_curve(a.success, a.env_steps)
+#: score name -> (arm, evaluations) -> ``(n_runs,)``: each run's area over its first evaluations
+SCORES: dict[str, Callable[[ArmCurves, int], np.ndarray]] = {
+    "task success AUC": lambda a, points: own_auc(a, TASK, points),
+    "module success AUC (mean over modules)": lambda a, points: (
+        np.mean([own_auc(a, m, points) for m in a.modules], axis=0) if a.modules else own_auc(a, TASK, points)
     ),
 }
+MODULE_SCORE = "module success AUC (mean over modules)"  # compared only between identical module sets
+
+
+def _module_ids(arm: ArmCurves) -> set[tuple[str, str, str]]:
+    return {arm.module_id(m) for m in arm.modules}
 
 
 @dataclass(frozen=True)
@@ -363,8 +501,10 @@ def aggregates(results: ResultSet, reps: int = 2000, seed: int = 0) -> list[Aggr
     """IQM and probability of improvement over the reference, per arm name, across the scenarios
     where the arm has runs, with intervals by the seed count (``_interval``: rliable's
     stratified-bootstrap 95% interval from 5 runs per scenario, its range from 2-4, none from 1).
-    The probability of improvement is given when every one of those scenarios has a reference arm
-    with runs."""
+    Each area covers the evaluations every run of the arm (and of the reference, where compared)
+    has of its own. The probability of improvement is given when every one of those scenarios has
+    a reference arm with runs, and for the module score only where the arm and the reference have
+    the same modules (``ArmCurves.module_id``)."""
     out = []
     arm_names = list(dict.fromkeys(arm for s in results.scenarios for arm, _ in s.arms))
     for score_name, score in SCORES.items():
@@ -375,10 +515,17 @@ def aggregates(results: ResultSet, reps: int = 2000, seed: int = 0) -> list[Aggr
                 if arm is None:
                     continue
                 scenarios.append(s.name)
-                arm_scores.append(score(arm))
                 reference = results.arm(s.name, s.reference) if s.reference else None
-                if reference is not None and reference is not arm:
-                    reference_scores.append(score(reference))
+                compared = (
+                    reference is not None and reference is not arm
+                    and (score_name != MODULE_SCORE or _module_ids(reference) == _module_ids(arm))
+                )  # fmt: skip
+                if reference is not None and compared:
+                    points = min(arm.own_points(), reference.own_points())
+                    reference_scores.append(score(reference, points))
+                    arm_scores.append(score(arm, points))
+                else:
+                    arm_scores.append(score(arm, arm.own_points()))
             if not scenarios:
                 continue
             x = _score_matrix(arm_scores)

@@ -23,8 +23,10 @@ def cmd_report(args: argparse.Namespace) -> int:
     """write report.html, report.pdf, metrics.json and tables.md for a results folder
 
     Compute the transfer metrics (jumpstart, asymptotic performance, area under the success curve,
-    transfer ratio, forward transfer, time to 60% success and its reduction, per task and per module, with
-    95% bootstrap intervals over seeds; IQM and probability of improvement across scenarios) and render
+    transfer ratio, forward transfer, time to 60% success and its reduction, per task and per module,
+    each with its interval over seeds: the range from 2 to 4 seeds, a 95% bootstrap interval from 5,
+    none from 1; every figure from each run's own evaluations; IQM and probability of improvement
+    across scenarios; the sequential decision over seeds of each scenario's pairs) and render
     them, with the learning curves, the thesis' claims and the provenance, into one self-contained HTML
     file and the same content as PDF. tables.md holds each run's and each arm's task-level numbers
     in Markdown, to paste into a README or a paper.

@@ -28,12 +28,16 @@ A decomposition file holds ``[[decomposition]]`` tables::
 
 Errors name the file and the key. ``decomposed(spec, choice)`` gives the task spec with the
 chosen decomposition's modules; ``choice`` is a shipped name, a file (``my.toml``, if it holds
-one decomposition for the task) or ``my.toml:name``.
+one decomposition for the task) or ``my.toml:name``. A relative file is read from the current
+folder; ``located(choice, folder)`` is the choice with its file resolved against another folder
+(a matrix resolves the files its settings name against the file that names them:
+``modbench.experiments.matrix``), ``named_file(choice)`` the file a choice names.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import os
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -187,13 +191,34 @@ def shipped() -> DecompositionCatalog:
     return _CATALOG
 
 
+def named_file(choice: str) -> tuple[Path, str] | None:
+    """The file that ``choice`` names and the decomposition's name in it (``""``: the file's only one
+    for the task), or None when ``choice`` is a shipped name (no ``.toml``)."""
+    if choice.endswith(".toml"):
+        return Path(choice), ""
+    if ".toml:" not in choice:
+        return None
+    file, _, name = choice.rpartition(".toml:")
+    return Path(file + ".toml"), name
+
+
+def located(choice: str, folder: Path) -> str:
+    """``choice`` with its file, if relative, resolved against ``folder`` (an absolute, normalized
+    path); a shipped name or an absolute file unchanged."""
+    named = named_file(choice)
+    if named is None or named[0].is_absolute():
+        return choice
+    path, name = named
+    resolved = os.path.abspath(folder / path)
+    return f"{resolved}:{name}" if name else resolved
+
+
 def resolve(task_id: str, choice: str) -> Decomposition:
     """The decomposition ``choice`` of ``task_id``: a shipped name, ``file.toml`` or ``file.toml:name``."""
-    if not choice.endswith(".toml") and ".toml:" not in choice:
+    named = named_file(choice)
+    if named is None:
         return _CATALOG.get(task_id, choice)
-    file, _, name = choice.partition(".toml")
-    path = Path(file + ".toml")
-    name = name.removeprefix(":")
+    path, name = named
     declared = [d for d in load_decompositions(path) if task_id in d.tasks]
     found = [d for d in declared if d.name == name] if name else declared
     if len(found) != 1:

@@ -7,13 +7,17 @@ hands control to which; each module names the condition that hands control on.
 
 from __future__ import annotations
 
+import hashlib
 import itertools
-from dataclasses import dataclass, field
+import json
+from dataclasses import asdict, dataclass, field
 from typing import Any
 
 from modbench.core.errors import SpecError, UnknownNameError
 from modbench.core.features import CANONICAL_FEATURES, FEATURES_BY_NAME, check_feature_names
 
+#: Hex characters of ``TaskSpec.modules_digest`` shown and compared.
+DIGEST_CHARS = 8
 #: Where a module's sub-goal comes from (functions in ``modbench.core.modules``).
 SUBGOAL_SOURCES: dict[str, str] = {
     "task_goal": "the task's desired goal",
@@ -155,6 +159,13 @@ class TaskSpec:
     @property
     def module_names(self) -> tuple[str, ...]:
         return tuple(m.name for m in self.modules)
+
+    @property
+    def modules_digest(self) -> str:
+        """A short sha256 of the modules and their graph (not of the decomposition's name): two runs
+        compare a module only when their tasks and digests are equal."""
+        content = {"modules": [asdict(m) for m in self.modules], "edges": [list(e) for e in self.edges]}
+        return hashlib.sha256(json.dumps(content, sort_keys=True).encode()).hexdigest()[:DIGEST_CHARS]
 
     def module(self, name: str) -> ModuleSpec:
         for m in self.modules:

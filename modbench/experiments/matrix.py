@@ -7,6 +7,19 @@ A matrix file (see ``modbench/experiments/profiles/*.toml``) has the keys ``name
 that arm: a cap of 100 epochs for DDPG+HER where the M-DDPG arms stop at 60, say) and an optional
 ``[settings]`` table merged into every arm's settings. Everything is validated on load: an
 unknown key, scenario, arm or a bad value is refused with the file, the key and the choices.
+
+A run's identity (``RunSpec.key``) is its scenario, arm, seed and a hash of its resolved config:
+agent, task, budget, the settings as written and, where a setting names a file
+(``FILE_SETTINGS``: ``decomposition = "my.toml"`` or ``"my.toml:NAME"``), the sha256 of that
+file's content (``files`` in the config, present only when a file is named, so that the keys of
+runs that name none are those they always had). Editing the file (a threshold, a comment) makes
+its runs new runs. The key holds the file's name as written, never where it was found, so it
+does not depend on where the matrix lives. Where it is found: a relative file named in a matrix
+resolves against the folder of the file that writes the setting, as ``scenario_files`` do: the
+matrix file for its ``[settings]`` and its own ``[scenario.NAME]`` arms, the scenario file for
+the arms of a file ``scenario_files`` names (so a scenario file and the decompositions beside it
+move together); the run is given that absolute path (``RunSpec.run_settings``). ``modbench
+train --set decomposition=my.toml`` reads it from the current folder (``train_spec``).
 """
 
 from __future__ import annotations
@@ -14,11 +27,13 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
+import os
+import stat
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from modbench.core.decompose import decomposed
+from modbench.core.decompose import decomposed, located, named_file
 from modbench.core.errors import ModbenchError
 from modbench.core.registry import task_spec
 from modbench.core.validate import MAX_SEED, is_plain_name, read_toml, refuse_unknown_keys
@@ -31,6 +46,10 @@ MATRIX_KEYS = {
     "settings",
 }  # fmt: skip
 BUDGET_KEYS = {f.name for f in dataclasses.fields(Budget)}
+#: Agent settings whose value may name a file, which a run's key then covers by its content. No
+#: setting names the skills file (``modbench.mddpg.similarity.SKILLS_FILE``, shipped with the
+#: package): it is not part of a key.
+FILE_SETTINGS = ("decomposition",)
 
 
 @dataclass(frozen=True)
@@ -43,12 +62,19 @@ class RunSpec:
     task: str
     seed: int
     budget: Budget
-    settings: dict[str, Any] = field(default_factory=dict, hash=False)
+    settings: dict[str, Any] = field(default_factory=dict, hash=False)  # as written
+    #: setting -> sha256 of the content of the file it names (``FILE_SETTINGS``): part of the key
+    files: dict[str, str] = field(default_factory=dict, hash=False)
+    #: setting -> its value with the file found (an absolute path): what the run is given, not
+    #: part of the key (which must not depend on where the files live)
+    located: dict[str, str] = field(default_factory=dict, hash=False)
 
     def config(self) -> dict[str, Any]:
+        """What the key hashes and ``config.json`` records: ``files`` only when a file is named."""
         return {
             "scenario": self.scenario, "arm": self.arm, "agent": self.agent, "task": self.task,
             "seed": self.seed, "budget": self.budget.record(), "settings": self.settings,
+            **({"files": dict(sorted(self.files.items()))} if self.files else {}),
         }  # fmt: skip
 
     @property
@@ -56,6 +82,35 @@ class RunSpec:
         """Deterministic run id: scenario, arm, seed and a hash of the resolved config."""
         digest = hashlib.sha256(json.dumps(self.config(), sort_keys=True).encode()).hexdigest()[:10]
         return f"{self.scenario}.{self.arm}.seed{self.seed}.{digest}"
+
+    @property
+    def run_settings(self) -> dict[str, Any]:
+        """The settings the agent is made with: as written, the files they name found."""
+        return {**self.settings, **self.located}
+
+    def refuse_changed_files(self) -> None:
+        """``ModbenchError`` if a file the settings name has changed since the key was made (it
+        would train on content the key does not record): run the matrix again for the new key."""
+        for setting, digest in self.files.items():
+            value = str(self.run_settings[setting])
+            where = f"{self.key}: {setting} {self.settings[setting]!r}"
+            try:
+                now = _file_digest(value)
+            except ModbenchError as error:
+                raise ModbenchError(f"{where}: {error}") from None
+            if now != digest:
+                raise ModbenchError(
+                    f"{where}: {_file_of(value)} changed since the run's key was made from its content; "
+                    "start the run again (the edited file gives it a new key)"
+                )
+
+
+@dataclass(frozen=True)
+class ArmFiles:
+    """The files the settings of one arm name: each setting's sha256 and located value (``RunSpec``)."""
+
+    sha256: dict[str, str] = field(default_factory=dict)
+    located: dict[str, str] = field(default_factory=dict)
 
 
 @dataclass(frozen=True)
@@ -70,6 +125,8 @@ class Matrix:
     arms: tuple[str, ...] | None = None  # which arms of the scenarios run, in this order (None: all)
     settings: dict[str, Any] = field(default_factory=dict, hash=False)  # merged into every arm's settings
     arm_budgets: dict[str, Budget] = field(default_factory=dict, hash=False)  # arm name -> its own budget
+    #: (scenario, arm) -> the files its settings name (``check_file_setting``); absent: none
+    files: dict[tuple[str, str], ArmFiles] = field(default_factory=dict, hash=False)
 
     def budget_of(self, arm: str) -> Budget:
         return self.arm_budgets.get(arm, self.budget)
@@ -85,6 +142,7 @@ class Matrix:
                 arms.sort(key=lambda a: order.index(a.name))
             for arm in arms:
                 settings = {**self.settings, **arm.settings}
+                files = self.files.get((scenario.name, arm.name), ArmFiles())
                 for seed in self.seeds:
                     out.append(
                         RunSpec(
@@ -95,6 +153,8 @@ class Matrix:
                             seed,
                             self.budget_of(arm.name),
                             settings,
+                            files.sha256,
+                            files.located,
                         )  # fmt: skip
                     )
         return out
@@ -179,8 +239,57 @@ def resolve_matrix_path(name_or_path: str) -> Path:
 
 
 def train_spec(agent: str, settings: dict[str, Any], task: str, budget: Budget, seed: int) -> RunSpec:
-    """The one-run matrix of ``modbench train``: scenario the task's name, arm the agent."""
-    return RunSpec(task.split("/")[-1], agent, agent, task, seed, budget, settings)
+    """The one-run matrix of ``modbench train``: scenario the task's name, arm the agent. A file a
+    setting names is read from the current folder; its content is part of the key."""
+    files = {}
+    for setting in FILE_SETTINGS:
+        value = settings.get(setting)
+        if isinstance(value, str):  # another type: the agent's settings check says what it takes
+            found = check_file_setting(task, setting, value, Path.cwd(), "train --set")
+            if found is not None:
+                files[setting] = found[0]
+    return RunSpec(task.split("/")[-1], agent, agent, task, seed, budget, settings, files)
+
+
+def check_file_setting(
+    task: str, setting: str, value: Any, folder: Path, where: str
+) -> tuple[str, str] | None:
+    """Check ``value`` of the ``FILE_SETTINGS`` entry ``setting`` for ``task`` (a decomposition: a
+    shipped name, or a file holding a decomposition of the task, relative paths found against
+    ``folder``); for a file, its content's sha256 and the value with the file's absolute path.
+    Errors are one line naming ``where``, the setting and its value as written."""
+    if not isinstance(value, str):
+        raise ModbenchError(
+            f"{where}: {setting} must be a string (a shipped name, FILE.toml or FILE.toml:NAME), "
+            f"got {value!r}"
+        )
+    found = located(value, folder)
+    try:
+        digest = None if named_file(found) is None else _file_digest(found)
+        decomposed(task_spec(task), found)
+    except ModbenchError as error:
+        raise ModbenchError(f"{where}: {setting} {value!r}: {error}") from None
+    return None if digest is None else (digest, found)
+
+
+def _file_of(choice: str) -> Path:
+    """The absolute path of the file ``choice`` names (a file-naming value: ``named_file``)."""
+    named = named_file(choice)
+    assert named is not None
+    return Path(os.path.abspath(named[0]))
+
+
+def _file_digest(choice: str) -> str:
+    """The sha256 of the content of the regular file that ``choice`` names; ``ModbenchError``
+    naming its absolute path if it cannot be read (a FIFO or a folder is refused, not read)."""
+    path = _file_of(choice)
+    try:
+        if not stat.S_ISREG(path.stat().st_mode):
+            raise ModbenchError(f"cannot read the decomposition file {path} (not a regular file)")
+        return hashlib.sha256(path.read_bytes()).hexdigest()
+    except OSError as error:
+        reason = error.strerror or error
+        raise ModbenchError(f"cannot read the decomposition file {path} ({reason})") from None
 
 
 def load_matrix(name_or_path: str) -> Matrix:
@@ -202,11 +311,20 @@ def matrix_from_table(data: dict[str, Any], where: str, base: Path | None = None
     """A matrix from its table (a matrix file's TOML, or one made in memory); errors name ``where``.
 
     Its scenarios are the shipped ones, those of the files ``scenario_files`` names (relative to
-    ``base``, the matrix file's folder) and its own ``[scenario.NAME]`` tables; ``scenarios`` picks
-    among them (default: the matrix's own and its files'). A name may be defined once."""
+    ``base``, the matrix file's folder; default the current folder) and its own ``[scenario.NAME]``
+    tables; ``scenarios`` picks among them (default: the matrix's own and its files'). A name may
+    be defined once.
+
+    A file an arm's settings name (``FILE_SETTINGS``) is found against the folder of the file that
+    writes the setting: ``base`` for the matrix's ``[settings]`` and its own ``[scenario.NAME]``
+    arms, the scenario file's folder for the arms of a ``scenario_files`` file (``Arm.base``). It
+    is read and hashed here, once (``Matrix.files``); a missing or unreadable file, a file that is
+    not a decomposition file, a name it lacks or a value that is not a string is refused with one
+    line naming ``where``, the scenario, the arm and the setting."""
     refuse_unknown_keys(data, MATRIX_KEYS, where)
+    base = base or Path.cwd()
     known = load_scenarios()
-    own = _own_scenarios(data, where, base or Path.cwd(), known)
+    own = _own_scenarios(data, where, base, known)
     known = {**known, **own}
     names = data.get("scenarios", list(own))
     if not isinstance(names, list) or not names:
@@ -268,13 +386,26 @@ def matrix_from_table(data: dict[str, Any], where: str, base: Path | None = None
     settings = data.get("settings", {})
     if not isinstance(settings, dict):
         raise ModbenchError(f"{where}: settings must be a table")
-    for scenario in scenarios:  # a bad decomposition is refused before anything runs
+    files = {}
+    for scenario in scenarios:  # a bad decomposition or file is refused before anything runs
         for arm in scenario.arms:
-            choice = {**settings, **arm.settings}.get("decomposition")
-            if choice is not None:
-                decomposed(task_spec(scenario.target), str(choice))
+            found = ArmFiles()
+            for setting in FILE_SETTINGS:
+                if setting in arm.settings:  # relative to the file declaring the arm
+                    value, folder, origin = arm.settings[setting], arm.base or base, ""
+                elif setting in settings:  # relative to the matrix file
+                    value, folder, origin = settings[setting], base, " ([settings])"
+                else:
+                    continue
+                arm_where = f"{where}: scenario {scenario.name}, arm {arm.name}{origin}"
+                checked = check_file_setting(scenario.target, setting, value, folder, arm_where)
+                if checked is not None:
+                    found.sha256[setting], found.located[setting] = checked
+            if found.sha256:
+                files[(scenario.name, arm.name)] = found
     return Matrix(
         name, str(data.get("description", "")), scenarios, tuple(seeds), budget, arms, settings, arm_budgets,
+        files,
     )  # fmt: skip
 
 
@@ -287,7 +418,7 @@ def _own_scenarios(
         raise ModbenchError(f"{where}: scenario_files must be a list of paths (relative to the matrix file)")
     found: dict[str, tuple[Scenario, str]] = {}
     sources = [(str(base / f), load_scenarios(base / f)) for f in files]
-    sources.append((f"{where}: scenario", parse_scenarios(data.get("scenario", {}), where)))
+    sources.append((f"{where}: scenario", parse_scenarios(data.get("scenario", {}), where, base)))
     for source, scenarios in sources:
         for name, scenario in scenarios.items():
             if name in shipped:

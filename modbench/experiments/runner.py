@@ -247,7 +247,8 @@ def plan(matrix: Matrix, results: Path) -> list[PlannedRun]:
         rate = rates.get((spec.agent, spec.task))
         remaining = (spec.budget.epochs - done_epochs) * steps_per_epoch
         estimate = None if rate is None else rate * remaining
-        planned.append(PlannedRun(spec, status, make_agent(spec.agent, **spec.settings).settings(), estimate))
+        resolved = make_agent(spec.agent, **spec.run_settings).settings()
+        planned.append(PlannedRun(spec, status, resolved, estimate))
     return planned
 
 

@@ -165,7 +165,8 @@ def train_run(
     logging.captureWarnings(True)
     try:
         log.info("run %s: agent %s on %s, seed %d", spec.key, spec.agent, spec.task, spec.seed)
-        agent = make_agent(spec.agent, **spec.settings)
+        spec.refuse_changed_files()  # the content its key records, or nothing
+        agent = make_agent(spec.agent, **spec.run_settings)
         resumed = checkpoint_epoch(checkpoint) if checkpoint is not None else None
         if resumed is not None:  # this log holds this attempt only; config.json records the epoch too
             log.info("resuming from its checkpoint after epoch %d", resumed)

@@ -54,7 +54,7 @@ from modbench.learn.ddpg import (
 from modbench.learn.replay import Segment
 from modbench.learn.training import train_loop
 from modbench.mddpg.repository import SHIPPED, ModuleDescriptor, ModuleRepository, RepositoryError
-from modbench.mddpg.similarity import Match, rank
+from modbench.mddpg.similarity import SCORING_VERSION, Match, rank
 
 TRANSFER_MODES = ("none", "hard", "soft")
 SOFT_METHODS = ("distill", "average")
@@ -107,6 +107,8 @@ class TransferChoice:
     sources: tuple[tuple[str, float], ...] = ()  # (repository id, weight)
     similarity: float | None = None
     skipped: tuple[str, ...] = ()  # parameters left random by a forced partial copy
+    #: the similarity.SCORING_VERSION that scored ``similarity`` (None: no similarity recorded)
+    scoring_version: int | None = None
 
 
 @dataclass(frozen=True)
@@ -154,8 +156,9 @@ class MDDPGAgent(LearnerAgent):
         self.source_steps: dict[str, int] = {}  # repository id -> env steps it was trained with
 
     def run_info(self) -> dict[str, Any]:
-        """How each module was initialized, the decomposition, and the env steps the transferred
-        modules were trained with (their descriptors' ``env_steps``: what the baselines' source
+        """How each module was initialized (with the similarity of its source and the scoring
+        version that computed it), the decomposition, and the env steps the transferred modules
+        were trained with (their descriptors' ``env_steps``: what the baselines' source
         pre-training is compared with in the report's budgets table)."""
         info: dict[str, Any] = {
             "transfer": [asdict(c) for c in self.choices],
@@ -215,7 +218,9 @@ class MDDPGAgent(LearnerAgent):
             best = max(named, key=lambda m: (m.descriptor.final_success, -m.descriptor.seed))
             self._refuse_unless_forced(name, best)
             skipped = self._copy(learner, repository, [(best, 1.0)], self.forced(name))
-            return TransferChoice(name, "source", ((best.descriptor.id, 1.0),), best.score, skipped)
+            return TransferChoice(
+                name, "source", ((best.descriptor.id, 1.0),), best.score, skipped, SCORING_VERSION
+            )
         usable = [m for m in matches if m.compatible or self.forced(name)]
         if not usable:
             return TransferChoice(name, "none")
@@ -228,7 +233,7 @@ class MDDPGAgent(LearnerAgent):
             if self.own.transfer == "hard" or len(chosen) == 1
             else f"soft-{self.own.soft_method}"
         )
-        return TransferChoice(name, mode, ids, chosen[0].score, skipped)
+        return TransferChoice(name, mode, ids, chosen[0].score, skipped, SCORING_VERSION)
 
     def forced(self, module: str) -> bool:
         """Whether ``force`` applies to ``module``: ``force = true`` (every module) or a list naming it."""

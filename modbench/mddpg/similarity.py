@@ -8,6 +8,16 @@ learned in another simulator (whose features have other frames, scales and dynam
 below every module of the target's own simulator. An optional probe measures the zero-shot success
 of the stored actor on the target module; a probed ranking sorts by the mean of the two
 (``with_probe``).
+
+``SCORING_VERSION`` names the scoring: change it whenever the score of a pair changes (a weight,
+a part, how a part is graded, the shipped ``skills.toml``), so that a recorded similarity says
+which scoring made it. M-DDPG records it beside every similarity it records (a run's
+``run_info.json``, a saved module's ``initialized_from``). Versions:
+
+- 1: the scoring described here (the first one recorded). A run that records no version was
+  scored by the code of its own commit (its ``provenance.json``), which may score a pair
+  differently: the campaign's Scenario 2 runs from Pick-and-Place record 0.85 for the pair that
+  version 1 scores 0.925 (``behind``'s reach module and Pick-and-Place's stored ``reach_object``).
 """
 
 from __future__ import annotations
@@ -23,6 +33,8 @@ from modbench.core.spec import ModuleSpec, TaskSpec
 from modbench.core.validate import read_toml, refuse_unknown_keys
 from modbench.mddpg.repository import ModuleDescriptor, StoredModule
 
+#: Which scoring ``descriptor_similarity`` is: change it whenever the score of a pair changes.
+SCORING_VERSION = 1
 WEIGHTS = {
     "simulator": 0.55, "skill": 0.2, "features": 0.1, "subgoal": 0.075, "achieved": 0.05, "robot": 0.025,
 }  # fmt: skip

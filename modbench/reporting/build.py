@@ -36,9 +36,11 @@ from modbench.analysis.results import (
 )
 from modbench.analysis.rows import (
     Aggregate,
+    DecisionRow,
     MetricRow,
     RunRow,
     aggregates,
+    decision_rows,
     handover_rows,
     metric_rows,
     run_rows,
@@ -69,6 +71,7 @@ class Measured:
     runs: list[RunRow]
     aggregates: list[Aggregate]
     claims: list[Claim]
+    decisions: list[DecisionRow]
 
     def record(self) -> dict[str, Any]:
         """The content of ``metrics.json``."""
@@ -83,6 +86,7 @@ class Measured:
             "aggregates": [asdict(a) for a in self.aggregates],
             "handovers": [asdict(h) for h in handover_rows(self.results)],
             "claims": [asdict(c) for c in self.claims],
+            "decisions": [asdict(d) for d in self.decisions],
             "missing_runs": [asdict(m) for m in self.results.missing],
             "notes": self.results.notes,
         }
@@ -96,7 +100,8 @@ def measure(results: ResultSet) -> Measured:
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", FutureWarning)  # arch's RandomState deprecation, inside rliable
         aggregate = aggregates(results)
-    return Measured(results, floors, rows, run_rows(results), aggregate, thesis_claims(results, rows))
+    claims = thesis_claims(results, rows)
+    return Measured(results, floors, rows, run_rows(results), aggregate, claims, decision_rows(results))
 
 
 def _require_report_packages() -> None:
@@ -134,7 +139,9 @@ def build_report(results_root: Path, out: Path | None = None) -> Outputs:
         staged = Outputs(*(staging / path.name for path in astuple(outputs)))
         atomic_write_text(staged.html, html)
         write_json(staged.metrics, measured.record())
-        atomic_write_text(staged.tables, tables.markdown(measured.results, measured.rows, measured.runs))
+        atomic_write_text(
+            staged.tables, tables.markdown(measured.results, measured.rows, measured.runs, measured.decisions)
+        )
         _write_pdf(html, staged.pdf)
         for source, target in zip(astuple(staged), astuple(outputs), strict=True):
             os.replace(source, target)  # all four written: in place in a row
@@ -212,7 +219,9 @@ def _context(measured: Measured) -> dict[str, Any]:
                 "tables": tables.metric_tables(results, rows, scenario),
                 "budgets": tables.budgets(results, scenario.name, present),
                 "runs": tables.run_table(measured.runs, scenario.name),
+                "run_columns": tables.run_columns([r for r in measured.runs if r.scenario == scenario.name]),
                 "handovers": tables.handovers(results, rows, scenario.name),
+                "decisions": tables.decision_table(measured.decisions, scenario.name),
                 "missing": [m for m in results.missing if m.scenario == scenario.name],
                 "filmstrips": [
                     {
@@ -233,7 +242,6 @@ def _context(measured: Measured) -> dict[str, Any]:
         "scenarios": scenarios,
         "arm_columns": [label for _, label in tables.ARM_COLUMNS],
         "comparison_columns": [label for _, label in tables.COMPARISON_COLUMNS],
-        "run_columns": tables.RUN_COLUMNS,
         "window": metrics.TTT_WINDOW,
         "missing": results.missing,
         "expected_runs": sum(len(a.seeds) for a in results.arms.values()) + len(results.missing),
@@ -244,5 +252,7 @@ def _context(measured: Measured) -> dict[str, Any]:
         "similarity": plots.similarity_heatmap(results),
         "provenance": tables.provenance(results),
         "threshold": f"{metrics.THRESHOLD:.0%}",
+        "decision_columns": tables.DECISION_COLUMNS,
+        "decision_rule": tables.DECISION_RULE,
         "last": ASYMPTOTE_LAST,
     }

@@ -41,13 +41,21 @@ def _colors(arms: list[str]) -> dict[str, Any]:
     return dict(zip(arms, sns.color_palette("tab10", max(3, len(arms))), strict=False))
 
 
-def _band(ax: Any, x: np.ndarray, curves: np.ndarray, label: str, color: Any, reference: bool) -> None:
+def _band(
+    ax: Any, x: np.ndarray, curves: np.ndarray, label: str, color: Any, reference: bool, own: int
+) -> None:
+    """Mean and band of ``curves``; from the ``own``-th point on (where some run stopped early and
+    its last evaluation is carried on) the mean is dotted and the legend says so."""
     mean, low, high = curve_band(curves)
     style = REFERENCE_STYLE if reference else {}
     band = interval_label(curves.shape[0])
-    ax.plot(x, mean, label=f"{label}: {band}", color=color, linewidth=1.8, **style)
+    carried = own < x.size
+    shown = f"{label}: {band}" + ("; dotted: stopped runs carried on" if carried else "")
+    ax.plot(x[:own], mean[:own], label=shown, color=color, linewidth=1.8, **style)
+    if carried:
+        ax.plot(x[own - 1 :], mean[own - 1 :], color=color, linewidth=1.2, linestyle=":")
     if np.isfinite(low).all():
-        ax.fill_between(x, low, high, color=color, alpha=0.2, linewidth=0)
+        ax.fill_between(x[:own], low[:own], high[:own], color=color, alpha=0.2, linewidth=0)
 
 
 def scenario_curves(results: ResultSet, scenario: str, arms: list[str], floor: float | None = None) -> str:
@@ -58,14 +66,22 @@ def scenario_curves(results: ResultSet, scenario: str, arms: list[str], floor: f
     info = next(s for s in results.scenarios if s.name == scenario)
     colors = _colors([a for a, _ in info.arms])
     curves = {name: c for name in arms if (c := results.arm(scenario, name)) is not None}
-    modules = list(dict.fromkeys(m for c in curves.values() for m in c.modules))
-    panels = [("task", f"{info.target.split('/')[-1]}: task success")] + [(m, f"module {m}") for m in modules]
+    # one panel per module identity (task, decomposition content, name): same-named modules of two
+    # decompositions get a panel each, titled with their decomposition
+    modules = list(dict.fromkeys(c.module_id(m) for c in curves.values() for m in c.modules))
+    decompositions = {
+        c.module_id(m): c.decomposition or "?" for c in curves.values() for m in c.modules
+    }  # fmt: skip
+    shared = {name for _, _, name in modules if sum(1 for *_, n in modules if n == name) > 1}
+    panels: list[tuple[Any, str]] = [("task", f"{info.target.split('/')[-1]}: task success")]
+    for mid in modules:
+        panels.append((mid, f"module {mid[2]}" + (f" ({decompositions[mid]})" if mid[2] in shared else "")))
     fig, axes = plt.subplots(1, len(panels), figsize=(3.5 * len(panels), 3.0), squeeze=False, sharey=True)
     for ax, (quantity, title) in zip(axes[0], panels, strict=True):
         for name, arm in curves.items():
-            if quantity == "task" or quantity in arm.modules:
-                values = arm.success if quantity == "task" else arm.modules[quantity]
-                _band(ax, arm.env_steps, values, name, colors[name], name == info.reference)
+            if quantity == "task" or (quantity[2] in arm.modules and arm.module_id(quantity[2]) == quantity):
+                values = arm.success if quantity == "task" else arm.modules[quantity[2]]
+                _band(ax, arm.env_steps, values, name, colors[name], name == info.reference, arm.own_points())
         ax.axhline(THRESHOLD, color="grey", linewidth=0.8, linestyle=":")
         if quantity == "task" and floor is not None:
             ax.axhline(floor, label=f"floor {floor:.3f} (solved at reset)", **FLOOR_STYLE)

@@ -11,7 +11,17 @@ from typing import Any
 from modbench.analysis import metrics
 from modbench.analysis.floor import FLOORS_FILE, Floor
 from modbench.analysis.results import ASYMPTOTE_LAST, TASK, TWIN_SUFFIX, ArmCurves, ResultSet, ScenarioInfo
-from modbench.analysis.rows import MetricRow, RunRow, find_row, handover_rows, pair_suffix
+from modbench.analysis.rows import (
+    MAX_INTERIMS,
+    SEEDS_PER_INTERIM,
+    DecisionRow,
+    MetricRow,
+    RunRow,
+    decomposition_label,
+    find_row,
+    handover_rows,
+    pair_suffix,
+)
 from modbench.analysis.stats import NO_INTERVAL
 
 _AT = f"{metrics.THRESHOLD:.0%}"
@@ -113,10 +123,19 @@ def metric_tables(results: ResultSet, rows: list[MetricRow], scenario: ScenarioI
     return {"own": own, "reference": reference, "twin": twin, "pairs": pairs}
 
 
-RUN_COLUMNS = (
-    "Arm", "Seed", f"Task success, last {ASYMPTOTE_LAST} evaluations", "Its own last evaluations",
-    f"Epochs to {_AT} (mean of {metrics.TTT_WINDOW} evals)", "Epochs run", "Target-task env steps", "Wall",
-)  # fmt: skip
+def run_columns(runs: list[RunRow]) -> tuple[str, ...]:
+    """The run table's header; its success column says how many own evaluations it averages."""
+    windows = sorted({len(r.last_evaluations) for r in runs}) or [ASYMPTOTE_LAST]
+    k = f"{windows[0]}" if len(windows) == 1 else f"{windows[0]}-{windows[-1]}"
+    return (
+        "Arm", "Seed", f"Task success, mean of its own last {k} evaluations", "Those evaluations",
+        f"Epochs to {_AT} (mean of {metrics.TTT_WINDOW} evals)", "Epochs run", "Target-task env steps",
+        f"Wall to {_AT} (one core; its end if not reached)", "Wall",
+    )  # fmt: skip
+
+
+def _minutes(seconds: float) -> str:
+    return f"{seconds:.0f} s" if seconds < 600 else f"{seconds / 60:.0f} min"
 
 
 def run_table(runs: list[RunRow], scenario: str) -> list[list[str]]:
@@ -134,7 +153,8 @@ def run_table(runs: list[RunRow], scenario: str) -> list[list[str]]:
                 f"{run.ttt_epochs:g}" if reached else f"not reached by {run.horizon_epochs:g}",
                 f"{run.last_epoch}{stop}",
                 f"{run.env_steps:,}",
-                f"{run.wall_s:.0f} s" if run.wall_s < 600 else f"{run.wall_s / 60:.0f} min",
+                _minutes(run.wall_to_threshold_s) if reached else f"({_minutes(run.wall_to_threshold_s)})",
+                _minutes(run.wall_s),
             ]
         )
     return out
@@ -143,12 +163,42 @@ def run_table(runs: list[RunRow], scenario: str) -> list[list[str]]:
 TASK_METRICS = ("asymptotic", "ttt_epochs", "ttt_reduction")  # each arm's task-level cells in tables.md
 
 
-def markdown(results: ResultSet, rows: list[MetricRow], runs: list[RunRow]) -> str:
+DECISION_RULE = (
+    f"AdaStop over seeds on epochs to {_AT} (each censored run at its cap), family-wise error 0.05 over "
+    f"the scenario's pairs, interims of {SEEDS_PER_INTERIM} seeds, at most {SEEDS_PER_INTERIM * MAX_INTERIMS}"
+)
+DECISION_COLUMNS = ("Pair", "Why", "Runs (censored)", "Decision", "Next", "How")
+
+
+def decision_table(decisions: list[DecisionRow], scenario: str) -> list[list[str]]:
+    """The cells of each pair of ``scenario``'s sequential decision (``DECISION_COLUMNS``)."""
+    out = []
+    for d in (d for d in decisions if d.scenario == scenario):
+        if d.status == "decided":
+            decision, following = f"decided: {d.first} {d.verdict}", "none"
+        else:
+            decision = "continue"
+            more = {a: n for a, n in ((d.first, d.more_first), (d.second, d.more_second)) if n}
+            if len(more) == 2 and d.more_first == d.more_second:
+                following = f"{d.more_first} more seed{'s' if d.more_first > 1 else ''} of each"
+            else:
+                asks = [f"{n} more seed{'s' if n > 1 else ''} of {a}" for a, n in more.items()]
+                following = ", ".join(asks) or "waits for the other pairs' arms"
+        runs = f"{d.n_first} ({d.censored_first}) vs {d.n_second} ({d.censored_second})"
+        out.append([f"{d.first} vs {d.second}", d.why, runs, decision, following, d.reason])
+    return out
+
+
+def markdown(
+    results: ResultSet, rows: list[MetricRow], runs: list[RunRow], decisions: list[DecisionRow]
+) -> str:
     """The task-level tables of every scenario in Markdown (``tables.md`` beside the report): each
-    run, then each arm with its interval, its censored runs and what its reductions are against."""
+    run, each arm with its interval, its censored runs and what its reductions are against, and the
+    sequential decision of its pairs."""
     lines = [f"# {results.name}: task-level results", ""]
     for scenario in results.scenarios:
         run_lines = [[f"`{cells[0]}`", *cells[1:]] for cells in run_table(runs, scenario.name)]
+        columns = run_columns([r for r in runs if r.scenario == scenario.name])
         arm_lines = []
         for arm_name, _ in scenario.arms:
             arm = results.arm(scenario.name, arm_name)
@@ -168,14 +218,27 @@ def markdown(results: ResultSet, rows: list[MetricRow], runs: list[RunRow]) -> s
                 "<br>".join(f"{_markdown_cell(r)} (vs `{r.against}`)" for r in against if r is not None)
             )
             label = by_metric["asymptotic"].interval_label or NO_INTERVAL
-            arm_lines.append([f"`{arm_name}`", ", ".join(map(str, arm.seeds)), label, *cells])
+            arm_lines.append(
+                [f"`{arm_name}`", decomposition_label(arm), ", ".join(map(str, arm.seeds)), label, *cells]
+            )
         header = (
-            "Arm", "Seeds", "Interval", RUN_COLUMNS[2], dict(ARM_COLUMNS)["ttt_epochs"],
+            "Arm", "Decomposition", "Seeds", "Interval", columns[2], dict(ARM_COLUMNS)["ttt_epochs"],
             f"Reduction in epochs vs `{scenario.reference}`" if scenario.reference else "(no reference arm)",
             "Reduction in epochs vs its twin, and declared pairs",
         )  # fmt: skip
         lines += [f"## {scenario.name} (target `{scenario.target}`)", ""]
-        lines += [*_markdown_table(RUN_COLUMNS, run_lines), "", *_markdown_table(header, arm_lines), ""]
+        lines += [*_markdown_table(columns, run_lines), "", *_markdown_table(header, arm_lines), ""]
+        decided = [
+            [f"`{cells[0]}`".replace(" vs ", "` vs `"), *cells[1:]]
+            for cells in decision_table(decisions, scenario.name)
+        ]
+        if decided:
+            lines += [
+                f"Sequential decision: {DECISION_RULE}.",
+                "",
+                *_markdown_table(DECISION_COLUMNS, decided),
+                "",
+            ]
     return "\n".join(lines)
 
 
@@ -218,6 +281,7 @@ def budgets(results: ResultSet, scenario: str, arms: list[str]) -> list[dict[str
             {
                 "arm": name,
                 "agent": arm.agent,
+                "decomposition": decomposition_label(arm),
                 "seeds": ", ".join(map(str, arm.seeds)),
                 "target_steps": f"{arm.env_steps[-1]:,.0f}",
                 "pretraining_steps": "—"

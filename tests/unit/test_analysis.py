@@ -73,7 +73,7 @@ def results(tmp_path):
     return load_result_set(write_results(tmp_path / "results"))
 
 
-def test_stopped_runs_are_carried_forward_for_curve_shapes(results):
+def test_stopped_runs_are_carried_forward_for_drawing_only(results):
     arm = results.arm("toy-push", "mddpg-from-reach")
     assert arm.epochs.tolist() == [0, 1, 2, 3, 4, 5] and arm.env_steps.tolist() == [
         0,
@@ -84,26 +84,43 @@ def test_stopped_runs_are_carried_forward_for_curve_shapes(results):
         500,
     ]
     assert arm.evaluated.tolist() == [4, 6, 5] and arm.stopped.tolist() == [True, False, True]
-    assert arm.success[0].tolist() == [0.3, 0.6, 0.8, 0.9, 0.9, 0.9]  # not cut to the shortest run
+    assert arm.success[0].tolist() == [0.3, 0.6, 0.8, 0.9, 0.9, 0.9]  # the grid, for the curves only
     assert np.isnan(arm.measured("task")[0, 4:]).all() and not np.isnan(arm.measured("task")[1]).any()
     every_run_stopped = results.arm("toy-push", "finetune")  # the grid goes on to the budget's epoch 5
     assert every_run_stopped.epochs.tolist() == [0, 1, 2, 3, 4, 5]
     assert every_run_stopped.env_steps.tolist() == [0, 100, 200, 300, 400, 500]
-    assert any("carried forward to epoch 5" in note for note in results.notes)
     rows = metric_rows(results)
     asymptote = find_row(rows, "toy-push", "mddpg-from-reach", "task", "asymptotic")
-    # last 3 evaluations: 0.9, (0.35 + 0.4 + 0.5) / 3, (0.6 + 0.9 + 0.9) / 3; 3 seeds: the range
-    assert asymptote.value == pytest.approx((0.9 + 1.25 / 3 + 0.8) / 3)
-    assert (asymptote.low, asymptote.high) == (pytest.approx(1.25 / 3), pytest.approx(0.9))
-    assert asymptote.interval_label == "range (n=3)"
-    # trapezoids over 5 epochs: seed 0 (.45 + .7 + .85 + .9 + .9) / 5 = 0.76 (its carried 0.9 included),
-    # seed 1 (.1 + .15 + .275 + .375 + .45) / 5 = 0.27, seed 2 (.2 + .35 + .55 + .75 + .9) / 5 = 0.55
+    # each run's own last 3 evaluations, never a carried one: (.6 + .8 + .9) / 3, (.35 + .4 + .5) / 3,
+    # (.5 + .6 + .9) / 3; 3 seeds: the range
+    assert asymptote.value == pytest.approx((2.3 + 1.25 + 2.0) / 9)
+    assert (asymptote.low, asymptote.high) == (pytest.approx(1.25 / 3), pytest.approx(2.3 / 3))
+    assert asymptote.interval_label == "range (n=3)" and "own last 3 evaluations" in asymptote.note
+    # trapezoids over epochs 0-3, the evaluations every run has: seed 0 (.45 + .7 + .85) / 3,
+    # seed 1 (.1 + .15 + .275) / 3, seed 2 (.2 + .35 + .55) / 3
     auc = find_row(rows, "toy-push", "mddpg-from-reach", "task", "auc")
     assert (auc.value, auc.low, auc.high) == (
-        pytest.approx(1.58 / 3),
-        pytest.approx(0.27),
-        pytest.approx(0.76),
+        pytest.approx(3.625 / 9),
+        pytest.approx(0.525 / 3),
+        pytest.approx(2.0 / 3),
     )
+    assert "over epochs 0-3" in auc.note
+    # the run table reads the same own evaluations
+    run = next(r for r in run_rows(results) if (r.arm, r.seed) == ("mddpg-from-reach", 0))
+    assert run.asymptotic == pytest.approx(2.3 / 3) and run.last_evaluations == (0.6, 0.8, 0.9)
+
+
+def test_fewer_than_three_evaluations_say_how_many(tmp_path):
+    """A 2-epoch run has 3 evaluations; its asymptote averages its last 2 (epoch 0 is no asymptote)."""
+    root = tmp_path / "short"
+    config = {"scenario": "toy-push", "arm": "ddpg_her-scratch", "agent": "ddpg_her", "task": TARGET,
+              "seed": 0, "budget": {**BUDGET, "epochs": 2, "stop_at_success": None}}  # fmt: skip
+    rows = [{"epoch": e, "env_steps": 100 * e, "updates": e, "wall_s": 1.0 + e, "success_rate": s,
+             "mean_return": -50.0} for e, s in enumerate([0.0, 0.2, 0.4])]  # fmt: skip
+    write_finished_run(root / "toy-push.ddpg_her-scratch.seed0.x", config, {}, rows, {})
+    results = load_result_set(root)
+    asymptote = find_row(metric_rows(results), "toy-push", "ddpg_her-scratch", "task", "asymptotic")
+    assert asymptote.value == pytest.approx(0.3) and "own last 2 evaluations" in asymptote.note
 
 
 def test_time_to_threshold_uses_each_runs_own_evaluations(results):
@@ -188,10 +205,11 @@ def test_run_rows_are_what_the_arm_rows_pool(results):
     runs = [r for r in run_rows(results) if r.arm == "mddpg-from-reach"]
     assert [r.seed for r in runs] == [0, 1, 2]
     stopped, censored, _ = runs
-    # seed 0 stopped at epoch 3 (4 evaluations): its last 0.9 carried forward for the asymptote
+    # seed 0 stopped at epoch 3 (4 evaluations): its asymptote is the mean of its own last 3
     assert (stopped.evaluations, stopped.last_epoch, stopped.env_steps, stopped.stopped) == (4, 3, 300, True)
-    assert stopped.last_evaluations == (0.6, 0.8, 0.9) and stopped.asymptotic == pytest.approx(0.9)
+    assert stopped.last_evaluations == (0.6, 0.8, 0.9) and stopped.asymptotic == pytest.approx(2.3 / 3)
     assert stopped.ttt_epochs == 3.0 and stopped.wall_s == 4.0 and stopped.stop_at == 0.6
+    assert stopped.wall_to_threshold_s == 4.0 and censored.wall_to_threshold_s == 6.0
     assert censored.ttt_epochs == math.inf and censored.horizon_epochs == 5.0 and not censored.stopped
     assert censored.record()["ttt_epochs"] is None  # JSON has no infinity
     arm = find_row(metric_rows(results), "toy-push", "mddpg-from-reach", "task", "asymptotic")
@@ -205,14 +223,22 @@ def test_tables_md_holds_each_run_and_each_arm(tmp_path):
     out = build_report(root, tmp_path / "report")
     lines = out.tables.read_text(encoding="utf-8").splitlines()
     assert (
-        "| `mddpg-from-reach` | 0 | 0.90 | 0.60, 0.80, 0.90 | 3 | 3 (stopped at 60%) | 300 | 4 s |" in lines
+        "| `mddpg-from-reach` | 0 | 0.77 | 0.60, 0.80, 0.90 | 3 | 3 (stopped at 60%) | 300 | 4 s | 4 s |"
+        in lines
     )
-    assert "| `mddpg-from-reach` | 1 | 0.42 | 0.35, 0.40, 0.50 | not reached by 5 | 5 | 500 | 6 s |" in lines
-    arm = next(line for line in lines if line.startswith("| `mddpg-from-reach` | 0, 1, 2 |"))
+    assert (
+        "| `mddpg-from-reach` | 1 | 0.42 | 0.35, 0.40, 0.50 | not reached by 5 | 5 | 500 | (6 s) | 6 s |"
+        in lines
+    )
+    arm = next(
+        line for line in lines if line.startswith("| `mddpg-from-reach` | centre ") and "| 0, 1, 2 |" in line
+    )
     assert (
         "range (n=3)" in arm and "≥ 4.0 [3.0, 5.0]; 1 of 3 censored" in arm and "(vs `mddpg-scratch`)" in arm
     )
-    reference = next(line for line in lines if line.startswith("| `ddpg_her-scratch` | 0, 1, 2 |"))
+    reference = next(
+        line for line in lines if line.startswith("| `ddpg_her-scratch` |") and "| 0, 1, 2 |" in line
+    )
     assert "(the reference)" in reference
     document = json.loads(out.metrics.read_text())
     assert len(document["runs"]) == sum(len(seeds) for _, _, seeds in ARMS.values())
@@ -289,3 +315,39 @@ def test_a_declared_reference_and_declared_pairs_are_compared(tmp_path):
     # epoch 0: (0.3 + 0.1 + 0.2) / 3 - (0.3 + 0.2 + 0.1) / 3
     assert pair is not None and pair.against == "finetune" and pair.value == pytest.approx(0.0)
     assert find_row(rows, "toy-push", "finetune", "task", "jumpstart_vs:mddpg-from-reach") is None  # one way
+
+
+def test_the_sequential_decision_asks_for_seeds_then_decides(tmp_path):
+    """3 seeds per arm: every pair continues, asking for 2 more of each; with 5 seeds of an arm that
+    reaches 60% at epoch 3 against a reference that never does (censored at its cap, 5), the pair is
+    decided at the first interim: faster."""
+    from modbench.analysis.rows import decision_family, decision_rows
+
+    results = load_result_set(write_results(tmp_path / "three"))
+    scenario = results.scenarios[0]
+    family = decision_family(results, scenario)  # not a thesis scenario: every arm is judged
+    assert ("mddpg-from-reach", "ddpg_her-scratch", "reference") in family
+    assert ("mddpg-from-reach", "mddpg-scratch", "twin") in family
+    rows = decision_rows(results)
+    assert all(r.status == "continue" and (r.more_first, r.more_second) == (2, 2) for r in rows)
+
+    root = tmp_path / "five"
+    runs, quick, never = [], [0.0, 0.7, 0.7, 0.7, 0.7, 0.7], [0.0, 0.1, 0.1, 0.2, 0.1, 0.1]
+    for arm, agent, success in (("fast", "mddpg", quick), ("ddpg_her-scratch", "ddpg_her", never)):
+        for seed in range(5):
+            key = f"toy-push.{arm}.seed{seed}.x"
+            rows_ = [{"epoch": e, "env_steps": 100 * e, "updates": e, "wall_s": 1.0 + e, "success_rate": s,
+                      "mean_return": -50.0} for e, s in enumerate(success)]  # fmt: skip
+            config = {"scenario": "toy-push", "arm": arm, "agent": agent, "task": TARGET, "seed": seed,
+                      "budget": {**BUDGET, "stop_at_success": None}}  # fmt: skip
+            write_finished_run(root / key, config, {}, rows_, {})
+            runs.append({"key": key, "scenario": "toy-push", "arm": arm, "seed": seed})
+    arms = [{"name": "fast", "agent": "mddpg"}, {"name": "ddpg_her-scratch", "agent": "ddpg_her"}]
+    scenarios = [{"name": "toy-push", "target": TARGET, "arms": arms}]
+    manifest = {"name": "five", "seeds": list(range(5)), "budget": BUDGET, "runs": runs, "scenarios": scenarios}
+    write_json(root / MATRIX_FILE, manifest)
+    (decided,) = decision_rows(load_result_set(root))
+    assert (decided.first, decided.second, decided.status, decided.verdict) == (
+        "fast", "ddpg_her-scratch", "decided", "faster",
+    )  # fmt: skip
+    assert decided.censored_second == 5 and "interim 1 of 2" in decided.reason

@@ -165,7 +165,11 @@ def test_cli_lists_decompositions_and_refuses_a_bad_file_in_one_line(tmp_path, c
 def test_a_matrix_with_a_bad_decomposition_is_refused_before_anything_runs(tmp_path):
     scenario = tmp_path / "m.toml"
     scenario.write_text('scenarios = ["toy-push"]\nsettings = { decomposition = "sideways" }\n')
-    with pytest.raises(UnknownNameError, match="decomposition of modbench/ToyPush-v0 'sideways'"):
+    message = (  # one line naming the matrix, the arm and where the setting comes from
+        r"m\.toml: scenario toy-push, arm mddpg-from-reach \(\[settings\]\): "
+        "decomposition 'sideways': unknown decomposition of modbench/ToyPush-v0 'sideways'"
+    )
+    with pytest.raises(ModbenchError, match=message):
         load_matrix(str(scenario))
 
 

@@ -75,7 +75,7 @@ def constant_arm(scenario: str, arm: str, agent: str, levels: list[float]) -> Ar
     success = np.repeat(np.array(levels)[:, None], 3, axis=1)
     return ArmCurves(
         scenario, arm, agent, "t", tuple(range(n)), np.arange(3.0), np.arange(3.0) * 100, success, success,
-        {}, np.ones(n), np.zeros(n, dtype=int), np.full(n, 3), np.zeros(n, dtype=bool),
+        {}, np.ones(n), np.ones((n, 3)), np.zeros(n, dtype=int), np.full(n, 3), np.zeros(n, dtype=bool),
     )  # fmt: skip
 
 

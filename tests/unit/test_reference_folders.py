@@ -54,7 +54,7 @@ def test_committed_metrics_are_what_the_report_computes(folder, tmp_path):
     assert computed.keys() == committed.keys()
     for key in committed:
         assert computed[key] == committed[key], key
-    markdown = tables.markdown(measured.results, measured.rows, measured.runs)
+    markdown = tables.markdown(measured.results, measured.rows, measured.runs, measured.decisions)
     assert (folder / "tables.md").read_text(encoding="utf-8") == markdown
 
 

@@ -7,6 +7,8 @@ without transfer), which the report compares it with besides DDPG+HER. A scenari
 one of the thesis' (section 5.2) says so with ``thesis = { scenario = 1 or 2, from_reach = ARM,
 from_other = ARM }``: the arms whose results the thesis' claims judge (``modbench.analysis.claims``). Files
 are parsed into frozen dataclasses and validated; errors name the file, the key and the choices.
+An arm remembers the folder of the file that declares it (``Arm.base``): a file its settings name
+(``decomposition = "my.toml"``) is read from there (``modbench.experiments.matrix``).
 """
 
 from __future__ import annotations
@@ -32,6 +34,9 @@ class Arm:
     agent: str
     settings: dict[str, Any] = field(default_factory=dict, hash=False)
     twin: str | None = None
+    #: The folder of the file that declares the arm (None: not read from a file): relative files
+    #: its settings name resolve against it.
+    base: Path | None = field(default=None, compare=False)
 
 
 @dataclass(frozen=True)
@@ -76,12 +81,13 @@ def load_scenarios(path: Path | None = None) -> dict[str, Scenario]:
         return merged
     data = read_toml(path, "scenarios")
     refuse_unknown_keys(data, {"scenario"}, str(path))
-    return parse_scenarios(data.get("scenario", {}), str(path))
+    return parse_scenarios(data.get("scenario", {}), str(path), path.parent)
 
 
-def parse_scenarios(tables: Any, source: str) -> dict[str, Scenario]:
+def parse_scenarios(tables: Any, source: str, base: Path | None = None) -> dict[str, Scenario]:
     """The scenarios of ``tables`` (``{NAME: {description, target, arm, thesis}}``: a file's or a
-    matrix's ``[scenario.NAME]`` tables); errors name ``source`` and the key."""
+    matrix's ``[scenario.NAME]`` tables); errors name ``source`` and the key. ``base`` is the
+    folder of the file they come from (``Arm.base``)."""
     if not isinstance(tables, dict):
         raise ModbenchError(f"{source}: scenario must be a table of [scenario.NAME] tables")
     scenarios = {}
@@ -110,7 +116,7 @@ def parse_scenarios(tables: Any, source: str) -> dict[str, Scenario]:
             twin = arm.get("twin")
             if twin is not None and not isinstance(twin, str):
                 raise ModbenchError(f"{where}.arm[{i}].twin: must be the name of another arm")
-            arms.append(Arm(arm["name"], arm["agent"], dict(arm.get("settings", {})), twin))
+            arms.append(Arm(arm["name"], arm["agent"], dict(arm.get("settings", {})), twin, base))
         if not arms:
             raise ModbenchError(f"{where}: a scenario needs at least one [[arm]]")
         names = [a.name for a in arms]
