@@ -127,6 +127,11 @@ def _reduction_claim(
     ]
     if not found:
         wanted = " and ".join(f"thesis Scenario {n}" for n in numbers)
+        if infos:
+            arms = ", ".join(a for i in infos if i.thesis for a in (i.thesis.from_reach, i.thesis.from_other))
+            return Claim(
+                text, f"{wanted}: its transfer arms ({arms}) have no runs here", NOT_MEASURED, source
+            )
         return Claim(text, f"{wanted} not in these results", NOT_MEASURED, source)
     parts, values, undefined, bounds, fewest = [], [], False, [], math.inf
     for s, arm, row in found:

@@ -42,6 +42,7 @@ from modbench.experiments.store import (
     RUN_INFO_FILE,
     CorruptRunError,
     finished_curve,
+    stand_in,
 )
 
 REFERENCE_AGENT = "ddpg_her"  # each scenario's arms are compared with its DDPG+HER arm (the thesis' baseline)
@@ -197,6 +198,15 @@ def load_result_set(root: Path) -> ResultSet:
     for run in expected:
         run_dir = root / run["key"]
         reason = None
+        cap = _cap_of(manifest, run["arm"]) if manifest is not None else None
+        if not (run_dir / DONE_FILE).exists() and cap is not None:
+            standing = stand_in(root, run["key"], cap)
+            if standing is not None:
+                notes.append(
+                    f"{run['key']}: the finished run {standing.name} stands for it (the same configuration "
+                    "with a lower epoch cap, which the stop rule ended before that cap)"
+                )
+                run_dir = standing
         if (run_dir / DONE_FILE).exists():
             try:
                 rows = finished_curve(run_dir)
@@ -240,6 +250,13 @@ def load_result_set(root: Path) -> ResultSet:
     return ResultSet(
         root, name, description, budget, seeds, scenarios, arms, missing, configs, provenance, notes
     )
+
+
+def _cap_of(manifest: dict[str, Any], arm: str) -> int | None:
+    """The epoch cap of ``arm``'s runs in a matrix manifest (its ``arm_budget``, else ``budget``)."""
+    budget = {**(manifest.get("budget") or {}), **((manifest.get("arm_budget") or {}).get(arm) or {})}
+    epochs = budget.get("epochs")
+    return epochs if isinstance(epochs, int) else None
 
 
 def _shipped_role(scenario: str) -> ThesisRole | None:
@@ -374,17 +391,18 @@ def _arm_curves(scenario: str, arm: str, found: list[_FinishedRun], notes: list[
                 f"metrics use the first {n} of each"
             )
     else:  # every run stopped early: the budget's evaluations (epoch 0 to its last epoch)
-        n = int(found[0].config["budget"]["epochs"]) + 1
+        n = max(int(run.config["budget"]["epochs"]) for run in found) + 1
     level = (found[0].config.get("budget") or {}).get(STOP_RULE)
     stop_at = None if level is None else float(level)
     if stop_at is not None and stopped.any():
         counted = stop_at >= metrics.THRESHOLD
         notes.append(
             f"{scenario} / {arm}: {int(stopped.sum())} of {len(found)} runs stopped early by the stop rule "
-            f"({STOP_RULE} = {stop_at:g}). For the curve-shape metrics (asymptotic, AUC, curves) "
-            f"each one's last evaluation is carried forward to epoch {n - 1}; time to threshold uses each "
-            "run's own evaluations"
-            + (f", and a stopped run counts as having reached {metrics.THRESHOLD:.0%} at its last epoch"
+            f"({STOP_RULE} = {stop_at:g}). Every figure reads each run's own evaluations (the asymptote "
+            "its own last ones, the area the epochs every compared run has); only the curves draw each "
+            f"one's last evaluation on to epoch {n - 1}, dotted"
+            + (f"; for time to threshold a stopped run counts as having reached {metrics.THRESHOLD:.0%} "
+               "at its last epoch"
                if counted else "")
         )  # fmt: skip
     decomposition, spec = _decomposition_of(found[0], notes)

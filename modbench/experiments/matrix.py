@@ -4,8 +4,9 @@ A matrix file (see ``modbench/experiments/profiles/*.toml``) has the keys ``name
 ``scenarios`` (names from the scenario files), optional ``arms`` (to keep only some arms),
 ``seeds``, a ``[budget]`` table (the fields of ``modbench.learn.agents.Budget``), an optional
 ``[arm_budget.ARM]`` table per arm whose budget differs (its fields replace the matrix budget's for
-that arm: a cap of 100 epochs for DDPG+HER where the M-DDPG arms stop at 60, say) and an optional
-``[settings]`` table merged into every arm's settings. Everything is validated on load: an
+that arm: a cap of 100 epochs for DDPG+HER where the M-DDPG arms stop at 60, say), an optional
+``[arm_seeds]`` table (``ARM = [seeds]``: the seeds of an arm whose seeds differ from ``seeds``) and
+an optional ``[settings]`` table merged into every arm's settings. Everything is validated on load: an
 unknown key, scenario, arm or a bad value is refused with the file, the key and the choices.
 
 A run's identity (``RunSpec.key``) is its scenario, arm, seed and a hash of its resolved config:
@@ -26,7 +27,6 @@ from __future__ import annotations
 
 import dataclasses
 import hashlib
-import json
 import os
 import stat
 from dataclasses import dataclass, field
@@ -38,12 +38,13 @@ from modbench.core.errors import ModbenchError
 from modbench.core.registry import task_spec
 from modbench.core.validate import MAX_SEED, is_plain_name, read_toml, refuse_unknown_keys
 from modbench.experiments.scenarios import Scenario, load_scenarios, parse_scenarios
+from modbench.experiments.store import config_digest
 from modbench.learn.agents import Budget
 
 PROFILES = Path(__file__).resolve().parent / "profiles"
 MATRIX_KEYS = {
     "name", "description", "scenarios", "scenario", "scenario_files", "arms", "seeds", "budget", "arm_budget",
-    "settings",
+    "settings", "arm_seeds",
 }  # fmt: skip
 BUDGET_KEYS = {f.name for f in dataclasses.fields(Budget)}
 #: Agent settings whose value may name a file, which a run's key then covers by its content. No
@@ -80,8 +81,7 @@ class RunSpec:
     @property
     def key(self) -> str:
         """Deterministic run id: scenario, arm, seed and a hash of the resolved config."""
-        digest = hashlib.sha256(json.dumps(self.config(), sort_keys=True).encode()).hexdigest()[:10]
-        return f"{self.scenario}.{self.arm}.seed{self.seed}.{digest}"
+        return f"{self.scenario}.{self.arm}.seed{self.seed}.{config_digest(self.config())}"
 
     @property
     def run_settings(self) -> dict[str, Any]:
@@ -127,9 +127,13 @@ class Matrix:
     arm_budgets: dict[str, Budget] = field(default_factory=dict, hash=False)  # arm name -> its own budget
     #: (scenario, arm) -> the files its settings name (``check_file_setting``); absent: none
     files: dict[tuple[str, str], ArmFiles] = field(default_factory=dict, hash=False)
+    arm_seeds: dict[str, tuple[int, ...]] = field(default_factory=dict, hash=False)  # arm -> its own seeds
 
     def budget_of(self, arm: str) -> Budget:
         return self.arm_budgets.get(arm, self.budget)
+
+    def seeds_of(self, arm: str) -> tuple[int, ...]:
+        return self.arm_seeds.get(arm, self.seeds)
 
     def runs(self) -> list[RunSpec]:
         """Every run: scenario by scenario, arms in the order of ``arms`` when the matrix names them
@@ -143,7 +147,7 @@ class Matrix:
             for arm in arms:
                 settings = {**self.settings, **arm.settings}
                 files = self.files.get((scenario.name, arm.name), ArmFiles())
-                for seed in self.seeds:
+                for seed in self.seeds_of(arm.name):
                     out.append(
                         RunSpec(
                             scenario.name,
@@ -169,6 +173,7 @@ class Matrix:
             "budget": self.budget.record(),
             **({"arm_budget": {a: b.record() for a, b in self.arm_budgets.items()}} if self.arm_budgets
                else {}),
+            **({"arm_seeds": {a: list(s) for a, s in self.arm_seeds.items()}} if self.arm_seeds else {}),
             "scenarios": [self._scenario_record(s) for s in self.scenarios],
             "runs": [{"key": r.key, "scenario": r.scenario, "arm": r.arm, "seed": r.seed}
                      for r in self.runs()],
@@ -351,17 +356,7 @@ def matrix_from_table(data: dict[str, Any], where: str, base: Path | None = None
                 f"{where}: arms: unknown arm(s) {bad}; the scenarios have: {', '.join(valid)}"
             )
         arms = tuple(arms)
-    seeds = data.get("seeds", [0])
-    if (
-        not isinstance(seeds, list)
-        or not seeds
-        or any(type(s) is not int or not 0 <= s <= MAX_SEED for s in seeds)
-    ):
-        raise ModbenchError(
-            f"{where}: seeds must be a non-empty list of integers in [0, 2**63 - 1], got {seeds!r}"
-        )
-    if len(set(seeds)) != len(seeds):
-        raise ModbenchError(f"{where}: seeds: {seeds!r} repeats a seed (a repeated run is not another seed)")
+    seeds = _seeds(data.get("seeds", [0]), f"{where}: seeds")
     name = data.get("name")
     if not isinstance(name, str) or not is_plain_name(name):  # it names the results folder: never a path
         raise ModbenchError(
@@ -383,6 +378,16 @@ def matrix_from_table(data: dict[str, Any], where: str, base: Path | None = None
         if not isinstance(table, dict):
             raise ModbenchError(f"{where}: arm_budget.{arm} must be a table of budget fields")
         arm_budgets[arm] = _budget({**budget_table, **table}, f"{where}: arm_budget.{arm}")
+    seed_tables = data.get("arm_seeds", {})
+    if not isinstance(seed_tables, dict):
+        raise ModbenchError(f"{where}: arm_seeds must be a table of ARM = [seeds]")
+    arm_seeds = {}
+    for arm, listed in seed_tables.items():
+        if arm not in all_arms:
+            raise ModbenchError(
+                f"{where}: arm_seeds: unknown arm {arm!r}; the scenarios have: {', '.join(all_arms)}"
+            )
+        arm_seeds[arm] = _seeds(listed, f"{where}: arm_seeds.{arm}")
     settings = data.get("settings", {})
     if not isinstance(settings, dict):
         raise ModbenchError(f"{where}: settings must be a table")
@@ -405,8 +410,20 @@ def matrix_from_table(data: dict[str, Any], where: str, base: Path | None = None
                 files[(scenario.name, arm.name)] = found
     return Matrix(
         name, str(data.get("description", "")), scenarios, tuple(seeds), budget, arms, settings, arm_budgets,
-        files,
+        files, arm_seeds,
     )  # fmt: skip
+
+
+def _seeds(seeds: Any, where: str) -> tuple[int, ...]:
+    if (
+        not isinstance(seeds, list)
+        or not seeds
+        or any(type(s) is not int or not 0 <= s <= MAX_SEED for s in seeds)
+    ):
+        raise ModbenchError(f"{where} must be a non-empty list of integers in [0, 2**63 - 1], got {seeds!r}")
+    if len(set(seeds)) != len(seeds):
+        raise ModbenchError(f"{where}: {seeds!r} repeats a seed (a repeated run is not another seed)")
+    return tuple(seeds)
 
 
 def _own_scenarios(

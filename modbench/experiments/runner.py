@@ -53,6 +53,7 @@ from modbench.experiments.store import (
     is_finished,
     locked_results,
     move_aside,
+    stand_in,
     write_failed_run,
     write_finished_run,
 )
@@ -193,6 +194,17 @@ def pending_runs(matrix: Matrix, results: Path, report: MatrixReport) -> list[Ru
     todo = []
     for spec in matrix.runs():
         run_dir = results / spec.key
+        if (
+            not is_finished(run_dir)
+            and (standing := stand_in(results, spec.key, spec.budget.epochs)) is not None
+        ):
+            log.info(
+                "%s: the finished run %s stands for it (stopped before its lower cap)",
+                spec.key,
+                standing.name,
+            )
+            report.skipped.append(spec.key)
+            continue
         if is_finished(run_dir):
             try:
                 finished_curve(run_dir)
@@ -237,6 +249,8 @@ def plan(matrix: Matrix, results: Path) -> list[PlannedRun]:
         done_epochs = 0
         if is_finished(results / spec.key):
             status, done_epochs = "finished", spec.budget.epochs
+        elif (standing := stand_in(results, spec.key, spec.budget.epochs)) is not None:
+            status, done_epochs = f"finished: {standing.name} stands for it", spec.budget.epochs
         elif (epoch := checkpoint_epoch(results / CHECKPOINTS / spec.key)) is not None:
             status, done_epochs = f"resumes after epoch {epoch}", epoch
         else:

@@ -16,6 +16,7 @@ import csv
 import datetime
 import errno
 import fcntl
+import hashlib
 import io
 import json
 import logging
@@ -205,6 +206,42 @@ def move_aside(path: Path, results: Path) -> Path:
 
 def is_finished(run_dir: Path) -> bool:
     return (run_dir / DONE_FILE).exists()
+
+
+STOP_RULE = "stop_at_success"  # the budget key of the stop rule (``modbench.learn.agents.Budget``)
+#: The fields of a run's config.json that its key hashes (``modbench.experiments.matrix.RunSpec.key``)
+KEY_FIELDS = ("scenario", "arm", "agent", "task", "seed", "budget", "settings", "files")
+
+
+def config_digest(config: dict[str, Any]) -> str:
+    """The hash part of a run key: sha256 of the config's ``KEY_FIELDS``, its first 10 hex digits."""
+    keyed = {k: config[k] for k in KEY_FIELDS if k in config}
+    return hashlib.sha256(json.dumps(keyed, sort_keys=True).encode()).hexdigest()[:10]
+
+
+def stand_in(results: Path, key: str, cap: int) -> Path | None:
+    """A finished run in ``results`` that stands for the run ``key`` (epoch cap ``cap``) when that
+    run has no finished folder of its own: one whose config is the same but for a lower cap (its
+    key with ``cap`` put in is ``key``), and which the stop rule ended before that lower cap.
+    Training never reads the cap (it only ends the loop), so the run would have stopped at the
+    same epoch with the same curve: raising a cap leaves the runs that stopped before it valid.
+    None: no such run."""
+    prefix = key.rsplit(".", 1)[0] + "."  # scenario.arm.seedS.
+    for candidate in sorted(results.glob(f"{prefix}*")):
+        if candidate.name == key or not is_finished(candidate):
+            continue
+        try:
+            rows = finished_curve(candidate)
+            config = json.loads((candidate / CONFIG_FILE).read_text(encoding="utf-8"))
+        except (CorruptRunError, OSError, ValueError):
+            continue
+        budget, last = config["budget"], rows[-1]["epoch"]
+        own_cap = budget.get("epochs")
+        stopped = budget.get(STOP_RULE) is not None and isinstance(own_cap, int) and last < own_cap
+        raised = {**config, "budget": {**budget, "epochs": cap}}
+        if stopped and own_cap < cap and prefix + config_digest(raised) == key:
+            return candidate
+    return None
 
 
 def load_results(root: Path) -> Any:

@@ -73,6 +73,10 @@ class Measured:
     claims: list[Claim]
     decisions: list[DecisionRow]
 
+    def markdown(self) -> str:
+        """The content of ``tables.md`` (``tables.markdown``)."""
+        return tables.markdown(self.results, self.rows, self.runs, self.decisions, self.claims)
+
     def record(self) -> dict[str, Any]:
         """The content of ``metrics.json``."""
         return {
@@ -139,9 +143,7 @@ def build_report(results_root: Path, out: Path | None = None) -> Outputs:
         staged = Outputs(*(staging / path.name for path in astuple(outputs)))
         atomic_write_text(staged.html, html)
         write_json(staged.metrics, measured.record())
-        atomic_write_text(
-            staged.tables, tables.markdown(measured.results, measured.rows, measured.runs, measured.decisions)
-        )
+        atomic_write_text(staged.tables, measured.markdown())
         _write_pdf(html, staged.pdf)
         for source, target in zip(astuple(staged), astuple(outputs), strict=True):
             os.replace(source, target)  # all four written: in place in a row

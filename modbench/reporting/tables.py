@@ -9,6 +9,7 @@ import platform
 from typing import Any
 
 from modbench.analysis import metrics
+from modbench.analysis.claims import Claim
 from modbench.analysis.floor import FLOORS_FILE, Floor
 from modbench.analysis.results import ASYMPTOTE_LAST, TASK, TWIN_SUFFIX, ArmCurves, ResultSet, ScenarioInfo
 from modbench.analysis.rows import (
@@ -21,6 +22,7 @@ from modbench.analysis.rows import (
     find_row,
     handover_rows,
     pair_suffix,
+    unmatched_modules,
 )
 from modbench.analysis.stats import NO_INTERVAL
 
@@ -91,8 +93,11 @@ def _table_row(
 
 def metric_tables(results: ResultSet, rows: list[MetricRow], scenario: ScenarioInfo) -> dict[str, Any]:
     """The scenario's tables: each arm's own metrics, against the reference arm (DDPG+HER unless the
-    scenario names another), against its twin, and the pairs the scenario declares (``compare``)."""
+    scenario names another), against its twin, and the pairs the scenario declares (``compare``);
+    ``unmatched``: the modules of an arm that the arm it is compared with does not have (another
+    decomposition, or another module set), which no comparison row covers."""
     own, reference, twin, pairs = [], [], [], []
+    unmatched = []
     arm_metrics = [m for m, _ in ARM_COLUMNS]
     comparisons = [m for m, _ in COMPARISON_COLUMNS]
     twin_metrics = [f"{m}{TWIN_SUFFIX}" for m in comparisons]
@@ -100,6 +105,21 @@ def metric_tables(results: ResultSet, rows: list[MetricRow], scenario: ScenarioI
         arm = results.arm(scenario.name, arm_name)
         if arm is None:
             continue
+        partners = [
+            scenario.reference,
+            scenario.twins.get(arm_name),
+            *(b for a, b in scenario.compare if a == arm_name),
+        ]
+        for other in dict.fromkeys(p for p in partners if p and p != arm_name):
+            partner = results.arm(scenario.name, other)
+            if partner is None:
+                continue
+            for module in unmatched_modules(arm, partner):
+                unmatched.append(
+                    {"arm": arm_name, "module": module, "against": other,
+                     "note": f"{other} has no module {module} of decomposition {decomposition_label(arm)} "
+                             f"(its decomposition: {decomposition_label(partner)}): not compared"}
+                )  # fmt: skip
         for quantity in (TASK, *arm.modules):
             by_metric = {
                 r.metric: r
@@ -120,7 +140,7 @@ def metric_tables(results: ResultSet, rows: list[MetricRow], scenario: ScenarioI
                 pair_metrics = [f"{m}{pair_suffix(against)}" for m in comparisons]
                 if any(m in by_metric for m in pair_metrics):
                     pairs.append(_table_row(results, arm, quantity, by_metric, pair_metrics, twin=against))
-    return {"own": own, "reference": reference, "twin": twin, "pairs": pairs}
+    return {"own": own, "reference": reference, "twin": twin, "pairs": pairs, "unmatched": unmatched}
 
 
 def run_columns(runs: list[RunRow]) -> tuple[str, ...]:
@@ -190,11 +210,15 @@ def decision_table(decisions: list[DecisionRow], scenario: str) -> list[list[str
 
 
 def markdown(
-    results: ResultSet, rows: list[MetricRow], runs: list[RunRow], decisions: list[DecisionRow]
+    results: ResultSet,
+    rows: list[MetricRow],
+    runs: list[RunRow],
+    decisions: list[DecisionRow],
+    claims: list[Claim],
 ) -> str:
     """The task-level tables of every scenario in Markdown (``tables.md`` beside the report): each
     run, each arm with its interval, its censored runs and what its reductions are against, and the
-    sequential decision of its pairs."""
+    sequential decision of its pairs; then the thesis' claims as the report judges them."""
     lines = [f"# {results.name}: task-level results", ""]
     for scenario in results.scenarios:
         run_lines = [[f"`{cells[0]}`", *cells[1:]] for cells in run_table(runs, scenario.name)]
@@ -239,7 +263,13 @@ def markdown(
                 *_markdown_table(DECISION_COLUMNS, decided),
                 "",
             ]
+    if claims:
+        body = [[c.claim, c.source, c.measured, f"**{c.status}**"] for c in claims]
+        lines += ["## Thesis claims", "", *_markdown_table(CLAIM_COLUMNS, body), ""]
     return "\n".join(lines)
+
+
+CLAIM_COLUMNS = ("Claim of the thesis", "Where", "Measured here", "Status")
 
 
 def _markdown_cell(row: MetricRow | None) -> str:
@@ -319,6 +349,11 @@ def handovers(results: ResultSet, rows: list[MetricRow], scenario: str) -> list[
     return out
 
 
+def _machine(provenance: dict[str, Any]) -> str:
+    cpu, cores = provenance.get("cpu", "CPU unknown"), provenance.get("cpu_count")
+    return f"{cpu}, {provenance.get('machine')}, {cores} CPUs, {provenance.get('platform')}"
+
+
 def provenance(results: ResultSet) -> list[tuple[str, str]]:
     def distinct(values: list[Any]) -> str:
         shown = list(
@@ -353,7 +388,7 @@ def provenance(results: ResultSet) -> list[tuple[str, str]]:
         ("uncommitted changes", distinct([(p.get("git") or {}).get("dirty") for p in prov])),
         (
             "machine",
-            distinct([f"{p.get('machine')}, {p.get('cpu_count')} CPUs, {p.get('platform')}" for p in prov]),
+            distinct([_machine(p) for p in prov]),
         ),
         ("python", distinct([p.get("python") for p in prov])),
         ("torch threads per run", distinct([p.get("torch_threads") for p in prov])),

@@ -344,10 +344,55 @@ def test_the_sequential_decision_asks_for_seeds_then_decides(tmp_path):
             runs.append({"key": key, "scenario": "toy-push", "arm": arm, "seed": seed})
     arms = [{"name": "fast", "agent": "mddpg"}, {"name": "ddpg_her-scratch", "agent": "ddpg_her"}]
     scenarios = [{"name": "toy-push", "target": TARGET, "arms": arms}]
-    manifest = {"name": "five", "seeds": list(range(5)), "budget": BUDGET, "runs": runs, "scenarios": scenarios}
+    manifest = {
+        "name": "five",
+        "seeds": list(range(5)),
+        "budget": BUDGET,
+        "runs": runs,
+        "scenarios": scenarios,
+    }
     write_json(root / MATRIX_FILE, manifest)
     (decided,) = decision_rows(load_result_set(root))
     assert (decided.first, decided.second, decided.status, decided.verdict) == (
         "fast", "ddpg_her-scratch", "decided", "faster",
     )  # fmt: skip
     assert decided.censored_second == 5 and "interim 1 of 2" in decided.reason
+
+
+def test_modules_are_compared_only_with_the_same_module(tmp_path):
+    """An arm whose reach module hands over within 0.03 m of a point behind the puck (``behind``)
+    and a twin whose reach module aims at its centre (``centre``) share the name ``reach_object``,
+    not the module: no module row compares them, the report lists the module as unmatched, each
+    gets its own curve panel, and the module aggregate gives no probability of improvement."""
+    import modbench.tasks  # noqa: F401  (registers ToyPush, whose decompositions identify the modules)
+    from modbench.analysis.rows import MODULE_SCORE, aggregates
+    from modbench.reporting import tables
+
+    root = write_results(tmp_path / "results")
+    for run in root.glob("toy-push.mddpg-from-reach.*"):
+        config = json.loads((run / "config.json").read_text())
+        config["settings"] = {"decomposition": "behind"}
+        (run / "config.json").write_text(json.dumps(config))
+    results = load_result_set(root)
+    behind, twin = results.arm("toy-push", "mddpg-from-reach"), results.arm("toy-push", "mddpg-scratch")
+    assert behind.decomposition == "behind" and twin.decomposition == "centre"
+    assert behind.module_id("reach_object") != twin.module_id("reach_object")
+    rows = metric_rows(results)
+    assert find_row(rows, "toy-push", "mddpg-from-reach", "task", "jumpstart_vs_twin") is not None
+    assert find_row(rows, "toy-push", "mddpg-from-reach", "reach_object", "jumpstart_vs_twin") is None
+    assert (
+        find_row(rows, "toy-push", "mddpg-from-reach", "reach_object", "jumpstart") is None
+    )  # DDPG+HER: centre
+    assert find_row(rows, "toy-push", "mddpg-scratch", "reach_object", "jumpstart") is not None  # same module
+    unmatched = tables.metric_tables(results, rows, results.scenarios[0])["unmatched"]
+    assert {(u["arm"], u["module"], u["against"]) for u in unmatched} >= {
+        ("mddpg-from-reach", "reach_object", "mddpg-scratch"),
+        ("mddpg-from-reach", "reach_object", "ddpg_her-scratch"),
+    }
+    assert "behind " in unmatched[0]["note"] and "centre " in unmatched[0]["note"]
+    module_score = next(
+        a for a in aggregates(results) if a.arm == "mddpg-from-reach" and a.score == MODULE_SCORE
+    )
+    assert module_score.improvement is None
+    same = next(a for a in aggregates(results) if a.arm == "mddpg-scratch" and a.score == MODULE_SCORE)
+    assert same.improvement is not None

@@ -1,5 +1,7 @@
 """Decompositions as data: the shipped file, user files, bad files, and what a decomposition changes."""
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -20,27 +22,7 @@ PUSH = task_spec("modbench/ToyPush-v0")
 FETCH_PUSH = task_spec("modbench/FetchPush-v0")
 FETCH_PNP = task_spec("modbench/FetchPickAndPlace-v0")
 
-USER_FILE = """
-[[decomposition]]
-name = "near"
-description = "reach within 0.02 m of the puck, then push"
-tasks = ["modbench/ToyPush-v0"]
-
-[[decomposition.module]]
-name = "approach"
-skill = "reach"
-features = "reach"
-achieved = "ee_pos"
-subgoal = "object_pos"
-handover_threshold = 0.02
-
-[[decomposition.module]]
-name = "shove"
-skill = "push"
-features = ["ee_pos", "object_pos", "object_rel_pos", "object_velp", "ee_velp"]
-achieved = "object_pos"
-subgoal = "task_goal"
-"""
+USER_FILE = (Path(__file__).parent / "data" / "near.toml").read_text(encoding="utf-8")
 
 
 def _toy_obs(ee, puck):

@@ -12,7 +12,6 @@ import pytest
 from modbench.analysis.results import load_result_set
 from modbench.experiments.builtins import load_builtin_agents, load_builtin_tasks
 from modbench.experiments.store import DONE_FILE, finished_curve
-from modbench.reporting import tables
 from modbench.reporting.build import measure
 
 REFERENCE = pathlib.Path(__file__).resolve().parents[2] / "reports" / "reference"
@@ -54,7 +53,7 @@ def test_committed_metrics_are_what_the_report_computes(folder, tmp_path):
     assert computed.keys() == committed.keys()
     for key in committed:
         assert computed[key] == committed[key], key
-    markdown = tables.markdown(measured.results, measured.rows, measured.runs, measured.decisions)
+    markdown = measured.markdown()
     assert (folder / "tables.md").read_text(encoding="utf-8") == markdown
 
 

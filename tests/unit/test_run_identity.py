@@ -20,27 +20,7 @@ from modbench.mddpg.similarity import SCORING_VERSION
 
 REPO = Path(__file__).resolve().parents[2]
 
-DECOMPOSITION = """# a decomposition of ToyPush of one's own
-[[decomposition]]
-name = "near"
-description = "reach within 0.02 m of the puck, then push"
-tasks = ["modbench/ToyPush-v0"]
-
-[[decomposition.module]]
-name = "approach"
-skill = "reach"
-features = "reach"
-achieved = "ee_pos"
-subgoal = "object_pos"
-handover_threshold = 0.02
-
-[[decomposition.module]]
-name = "shove"
-skill = "push"
-features = ["ee_pos", "object_pos", "object_rel_pos", "object_velp", "ee_velp"]
-achieved = "object_pos"
-subgoal = "task_goal"
-"""
+DECOMPOSITION = (Path(__file__).parent / "data" / "near.toml").read_text(encoding="utf-8")
 
 BUDGET = """seeds = [0]
 
@@ -173,9 +153,14 @@ REFERENCE = REPO / "reports" / "reference"
 
 @pytest.mark.parametrize(("matrix", "folder"), COMMITTED, ids=[f for _, f in COMMITTED])
 def test_every_committed_run_keeps_its_key(matrix, folder):
-    keys = {r.key for r in load_matrix(str(REFERENCE / matrix) if "/" in matrix else matrix).runs()}
+    """Every finished run is a run of its matrix: by its key, or standing for a run whose cap was
+    raised after it stopped (``modbench.experiments.store.stand_in``)."""
+    from modbench.experiments.store import stand_in
+
+    runs = load_matrix(str(REFERENCE / matrix) if "/" in matrix else matrix).runs()
     finished = {p.parent.name for p in (REFERENCE / folder).glob("*/DONE")}
-    assert finished and finished <= keys
+    standing = {stand_in(REFERENCE / folder, r.key, r.budget.epochs) for r in runs}
+    assert finished and finished <= {r.key for r in runs} | {p.name for p in standing if p is not None}
 
 
 @pytest.mark.parametrize(
