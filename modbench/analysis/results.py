@@ -41,6 +41,7 @@ from modbench.experiments.store import (
     PROVENANCE_FILE,
     RUN_INFO_FILE,
     CorruptRunError,
+    column_problems,
     finished_curve,
     stand_in,
 )
@@ -195,6 +196,7 @@ def load_result_set(root: Path) -> ResultSet:
         expected = manifest["runs"]
     runs: dict[tuple[str, str], list[_FinishedRun]] = {}
     missing, configs, provenance = [], [], []
+    finished_runs: list[tuple[dict[str, Any], _FinishedRun]] = []
     for run in expected:
         run_dir = root / run["key"]
         reason = None
@@ -219,8 +221,7 @@ def load_result_set(root: Path) -> ResultSet:
                 decomposition = str(info.get("decomposition") or "")
                 finished = _FinishedRun(int(run["seed"]), config, rows, pretraining, run_dir, decomposition)
                 runs.setdefault((run["scenario"], run["arm"]), []).append(finished)
-                configs.append(config)
-                provenance.append(read_json(run_dir / PROVENANCE_FILE) or {})
+                finished_runs.append((run, finished))
         elif (run_dir / ERROR_FILE).exists():
             first = (run_dir / ERROR_FILE).read_text(encoding="utf-8", errors="replace").strip().splitlines()
             reason = f"failed: {first[0] if first else 'no message'} (see {run_dir / ERROR_FILE})"
@@ -228,8 +229,24 @@ def load_result_set(root: Path) -> ResultSet:
             reason = "not run (or still running)"
         if reason is not None:
             missing.append(MissingRun(run["key"], run["scenario"], run["arm"], int(run["seed"]), reason))
+    lacking: dict[Path, str] = {}  # runs without module columns the other runs of their arm have
+    for found in runs.values():
+        lacking.update(column_problems({r.run_dir: r.rows for r in found}))
+    for run, finished in finished_runs:
+        if finished.run_dir in lacking:
+            reason = (
+                f"corrupted ({finished.run_dir}: {lacking[finished.run_dir]}); rerun the matrix to redo it"
+            )
+            missing.append(MissingRun(run["key"], run["scenario"], run["arm"], int(run["seed"]), reason))
+            group = (run["scenario"], run["arm"])
+            runs[group] = [r for r in runs[group] if r is not finished]
+        else:
+            configs.append(finished.config)
+            provenance.append(read_json(finished.run_dir / PROVENANCE_FILE) or {})
     arms = {}
     for (scenario, arm), found in sorted(runs.items()):
+        if not found:
+            continue
         arms[(scenario, arm)] = _arm_curves(scenario, arm, sorted(found, key=lambda r: r.seed), notes)
     if manifest is not None:
         scenarios = [

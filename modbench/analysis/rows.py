@@ -270,12 +270,15 @@ def _arm_rows(
             SINGLE_CURVE, censored,
         )
     )  # fmt: skip
-    crossing = metrics.seed_mean_crossing(curves, arm.epochs, threshold)
+    # the mean curve over seeds where every run has its own evaluation (no carried-forward point)
+    crossing = metrics.seed_mean_crossing(curves[:, :points], arm.epochs[:points], threshold)
+    measured_to = float(arm.epochs[points - 1])
     rows.append(
         row(
             "ttt_seed_mean_epochs", (crossing, NAN, NAN) if np.isfinite(crossing) else (NAN, NAN, NAN),
             "" if np.isfinite(crossing) else
-            f"the mean curve over seeds never reached {threshold:.0%} within {horizon_epochs:g} epochs",
+            f"the mean curve over seeds never reached {threshold:.0%} within {measured_to:g} epochs"
+            + (" (the epochs every run evaluated)" if measured_to < horizon_epochs else ""),
             SINGLE_CURVE,
         )
     )  # fmt: skip
@@ -571,12 +574,19 @@ def _interval(scores: list[np.ndarray], statistic: Callable[..., float], reps: i
 
         return point, extreme(np.min, np.max), extreme(np.max, np.min)
 
-    point, interval = library.get_interval_estimates(
-        {"x": scores if len(scores) > 1 else scores[0]},
-        lambda *a: np.array([statistic(*a)]),
-        reps=reps,
-        random_state=np.random.RandomState(seed),
-    )
+    # rliable's stratified bootstrap draws its resamples from numpy's global generator (it ignores
+    # random_state there): seeded here, and put back, so that the interval follows ``seed`` alone
+    saved = np.random.get_state()
+    np.random.seed(seed)
+    try:
+        point, interval = library.get_interval_estimates(
+            {"x": scores if len(scores) > 1 else scores[0]},
+            lambda *a: np.array([statistic(*a)]),
+            reps=reps,
+            random_state=np.random.RandomState(seed),
+        )
+    finally:
+        np.random.set_state(saved)
     return float(point["x"][0]), float(interval["x"][0][0]), float(interval["x"][1][0])
 
 

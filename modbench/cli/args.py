@@ -127,6 +127,8 @@ def parse_settings(pairs: list[str]) -> dict[str, object]:
             settings[key] = json.loads(raw)
         except json.JSONDecodeError:
             settings[key] = raw
+        except RecursionError:
+            raise ModbenchError(f"--set {key}: the value is nested too deeply") from None
         if isinstance(settings[key], list):
             settings[key] = tuple(settings[key])  # type: ignore[arg-type]
     return settings

@@ -46,9 +46,17 @@ def cmd_regress(args: argparse.Namespace) -> int:
     with the committed reference: a metric regresses when it falls below the reference value by more than
     its tolerance, the largest of the reference's lower half-interval, 0.05, and two standard errors of
     the difference of two success rates measured on the reference's test episodes (what another CPU's
-    rounding alone can move). Exits 1 on a regression or a missing run.
+    rounding alone can move). Exits 1 on a regression or a missing run. A reference that would let
+    anything pass (no rows, or none left by --scenarios / --arms; a value or bound outside its
+    metric's range; a row of the wrong type or repeated; another budget or other seeds than the
+    profile's) is refused with one line, exit 2, before anything runs.
     """
-    from modbench.analysis.regress import compare, read_reference, reference_document
+    from modbench.analysis.regress import (
+        compare,
+        read_reference,
+        reference_document,
+        refuse_other_protocol,
+    )
     from modbench.analysis.results import load_result_set
     from modbench.analysis.rows import metric_rows
     from modbench.core.files import write_json
@@ -56,14 +64,17 @@ def cmd_regress(args: argparse.Namespace) -> int:
 
     reference_path = Path(args.reference)
     matrix = load_matrix(args.profile)
-    # a bad reference is refused before anything runs
+    # a bad reference, one of another protocol, or one with nothing left to compare is refused
+    # before anything runs
     reference = None if args.update_reference else read_reference(reference_path, matrix.name)
+    if reference is not None:
+        refuse_other_protocol(reference, reference_path, matrix.manifest())
     if args.scenarios:
         matrix = matrix.with_scenarios(args.scenarios)
-        reference = _keep_rows(reference, "scenario", args.scenarios)
+        reference = _keep_rows(reference, "scenario", args.scenarios, reference_path)
     if args.arms:
         matrix = matrix.with_arms(args.arms)
-        reference = _keep_rows(reference, "arm", args.arms)
+        reference = _keep_rows(reference, "arm", args.arms, reference_path)
     if args.without_transfer:
         matrix = matrix.without_transfer()
     suffix = "-without-transfer" if args.without_transfer else ""
@@ -100,13 +111,20 @@ def cmd_regress(args: argparse.Namespace) -> int:
     return 0
 
 
-def _keep_rows(reference: dict[str, Any] | None, field: str, names: list[str]) -> dict[str, Any] | None:
-    """The reference with only the rows whose ``field`` is one of ``names`` (None stays None)."""
+def _keep_rows(
+    reference: dict[str, Any] | None, field: str, names: list[str], path: Path
+) -> dict[str, Any] | None:
+    """The reference with only the rows whose ``field`` is one of ``names`` (None stays None);
+    refused with one line when none is left (``modbench.analysis.regress.keep_rows``)."""
+    from modbench.analysis.regress import keep_rows
+
     if reference is None:
         return None
-    kept = [r for r in reference["rows"] if r[field] in names]
-    print(f"regress: comparing the {len(kept)} reference metric(s) of {field}s {', '.join(names)} only")
-    return {**reference, "rows": kept}
+    kept = keep_rows(reference, field, names, path)
+    print(
+        f"regress: comparing the {len(kept['rows'])} reference metric(s) of {field}s {', '.join(names)} only"
+    )
+    return kept
 
 
 def add_parsers(sub: Any) -> None:

@@ -118,7 +118,10 @@ def run_with_progress(matrix: Matrix, results: Path, args: argparse.Namespace) -
     for key in report.redone_corrupt:
         print(f"  redone (its corrupted files were moved to {results / CORRUPT_DIR}): {results / key}")
     for key in report.reset_checkpoints:
-        print(f"  started again (its checkpoint was unreadable; moved to {results / CORRUPT_DIR}): {key}")
+        print(
+            f"  started again from epoch 0 (its checkpoint was unreadable or not this run's; moved to "
+            f"{results / CORRUPT_DIR}): {key}"
+        )
     for key, error in report.failed.items():
         print(f"  FAILED {results / key}: {error} (details in error.txt)")
     return report

@@ -26,6 +26,12 @@ A decomposition file holds ``[[decomposition]]`` tables::
     handback_threshold = 0.1             # optional: control returns to the previous module when the
     handback_steps = 5                   #   object stays this far from the gripper this many steps
 
+Names (of a decomposition, of a module) are plain names (``modbench.core.validate.is_plain_name``):
+a module's name is part of the id of the folder a repository stores it in. A module's ``skill``
+must be a known skill (``known_skills``: those of the shipped decompositions, and those the
+agents that compare skills register, such as M-DDPG's ``skills.toml``), so that a misspelt skill
+is refused instead of silently matching nothing.
+
 Errors name the file and the key. ``decomposed(spec, choice)`` gives the task spec with the
 chosen decomposition's modules; ``choice`` is a shipped name, a file (``my.toml``, if it holds
 one decomposition for the task) or ``my.toml:name``. A relative file is read from the current
@@ -44,7 +50,7 @@ from typing import Any
 
 from modbench.core.errors import SpecError, UnknownNameError
 from modbench.core.spec import ALL_FEATURES, ARM_FEATURES, REACH_FEATURES, ModuleSpec, TaskSpec, chain_edges
-from modbench.core.validate import read_toml, refuse_unknown_keys
+from modbench.core.validate import is_plain_name, read_toml, refuse_unknown_keys
 
 #: The decomposition every task starts with (the thesis-literal one).
 DEFAULT = "centre"
@@ -53,6 +59,19 @@ FEATURE_SETS: dict[str, tuple[str, ...]] = {"all": ALL_FEATURES, "arm": ARM_FEAT
 DECOMPOSITION_KEYS = {"name", "description", "tasks", "edges", "module"}
 MODULE_KEYS = {f.name for f in dataclasses.fields(ModuleSpec)}
 REQUIRED_MODULE_KEYS = {"name", "skill", "features", "achieved", "subgoal"}
+PLAIN = "letters, digits, '_', '.', '-'"  # what a plain name is made of (is_plain_name)
+#: The skills a module of a decomposition file may name (``register_skills``, ``load_decompositions``).
+_SKILLS: set[str] = set()
+
+
+def register_skills(skills: Any) -> None:
+    """Make ``skills`` (names) known: modbench.core cannot read what the layers above it know
+    about skills (M-DDPG's ``skills.toml``), so they register theirs here."""
+    _SKILLS.update(skills)
+
+
+def known_skills() -> frozenset[str]:
+    return frozenset(_SKILLS)
 
 
 @dataclass(frozen=True)
@@ -74,7 +93,7 @@ class Decomposition:
             raise SpecError(f"{self.source}: decomposition {self.name!r}: {error}") from None
 
 
-def _module(table: Any, where: str) -> ModuleSpec:
+def _module(table: Any, where: str, skills: frozenset[str]) -> ModuleSpec:
     if not isinstance(table, dict):
         raise SpecError(f"{where}: must be a table")
     refuse_unknown_keys(table, MODULE_KEYS, where, SpecError)
@@ -82,6 +101,13 @@ def _module(table: Any, where: str) -> ModuleSpec:
     if missing:
         raise SpecError(f"{where}: missing key(s) {missing}")
     fields = dict(table)
+    if not is_plain_name(fields["name"]):  # the module's name is part of a repository entry's folder name
+        raise SpecError(f"{where}.name: a module name is a plain name ({PLAIN}), got {fields['name']!r}")
+    skill = fields["skill"]
+    if not isinstance(skill, str) or not skill:
+        raise SpecError(f"{where}.skill: must be a skill name, got {skill!r}")
+    if skills and skill not in skills:
+        raise SpecError(f"{where}.skill: unknown skill {skill!r}; known skills: {', '.join(sorted(skills))}")
     features = fields["features"]
     if isinstance(features, str):
         if features not in FEATURE_SETS:
@@ -100,20 +126,25 @@ def _module(table: Any, where: str) -> ModuleSpec:
         raise SpecError(f"{where}: {error}") from None
 
 
-def _decomposition(table: Any, where: str, source: str) -> Decomposition:
+def _decomposition(table: Any, where: str, source: str, skills: frozenset[str]) -> Decomposition:
     if not isinstance(table, dict):
         raise SpecError(f"{where}: must be a table")
     refuse_unknown_keys(table, DECOMPOSITION_KEYS, where, SpecError)
     name, tasks = table.get("name"), table.get("tasks")
     if not isinstance(name, str) or not name:
         raise SpecError(f"{where}.name: every decomposition needs a name")
+    if not is_plain_name(name):  # what FILE.toml:NAME names
+        raise SpecError(f"{where}.name: a decomposition name is a plain name ({PLAIN}), got {name!r}")
     where = f"{where} ({name})"
+    description = table.get("description", "")
+    if not isinstance(description, str):
+        raise SpecError(f"{where}.description: must be a string, got {description!r}")
     if not isinstance(tasks, list) or not tasks or not all(isinstance(t, str) for t in tasks):
         raise SpecError(f"{where}.tasks: must be a non-empty list of task ids")
     raw_modules = table.get("module")
     if not isinstance(raw_modules, list) or not raw_modules:
         raise SpecError(f"{where}.module: a decomposition needs at least one [[decomposition.module]]")
-    modules = tuple(_module(m, f"{where}.module[{i}]") for i, m in enumerate(raw_modules))
+    modules = tuple(_module(m, f"{where}.module[{i}]", skills) for i, m in enumerate(raw_modules))
     raw_edges = table.get("edges")
     if raw_edges is None:
         edges = chain_edges(modules)
@@ -127,17 +158,20 @@ def _decomposition(table: Any, where: str, source: str) -> Decomposition:
     for a, b in edges:
         if a not in names or b not in names:
             raise SpecError(f"{where}.edges: edge {a!r} -> {b!r} names a module that is not declared")
-    return Decomposition(name, str(table.get("description", "")), tuple(tasks), modules, edges, source)
+    return Decomposition(name, description, tuple(tasks), modules, edges, source)
 
 
-def load_decompositions(path: Path) -> list[Decomposition]:
-    """Every decomposition of the file ``path``, parsed and checked (not yet against a task)."""
+def load_decompositions(path: Path, check_skills: bool = True) -> list[Decomposition]:
+    """Every decomposition of the file ``path``, parsed and checked (not yet against a task); with
+    ``check_skills``, each module's skill against ``known_skills`` once the shipped decompositions
+    are registered (before, too few skills are known to judge)."""
     data = read_toml(path, "decomposition file", SpecError)
     refuse_unknown_keys(data, {"decomposition"}, str(path), SpecError)
     tables = data.get("decomposition")
     if not isinstance(tables, list) or not tables:
         raise SpecError(f"{path}: no [[decomposition]] table")
-    out = [_decomposition(t, f"{path}: decomposition[{i}]", str(path)) for i, t in enumerate(tables)]
+    skills = known_skills() if check_skills and _CATALOG.files else frozenset()
+    out = [_decomposition(t, f"{path}: decomposition[{i}]", str(path), skills) for i, t in enumerate(tables)]
     seen: set[tuple[str, str]] = set()
     for d in out:
         for task in d.tasks:
@@ -181,10 +215,13 @@ _CATALOG = DecompositionCatalog()
 
 
 def register_decompositions(path: Path) -> None:
-    """Add the decompositions of ``path`` (the adapters' own files) to the shipped catalogue."""
+    """Add the decompositions of ``path`` (the adapters' own files) to the shipped catalogue; their
+    modules' skills become known skills."""
     if path not in _CATALOG.files:
+        found = load_decompositions(path, check_skills=False)
+        _CATALOG.add(found)
         _CATALOG.files.append(path)
-        _CATALOG.add(load_decompositions(path))
+        register_skills(m.skill for d in found for m in d.modules)
 
 
 def shipped() -> DecompositionCatalog:
@@ -193,12 +230,17 @@ def shipped() -> DecompositionCatalog:
 
 def named_file(choice: str) -> tuple[Path, str] | None:
     """The file that ``choice`` names and the decomposition's name in it (``""``: the file's only one
-    for the task), or None when ``choice`` is a shipped name (no ``.toml``)."""
+    for the task), or None when ``choice`` is a shipped name (no ``.toml``). ``FILE.toml:`` with no
+    name after the colon is refused (``SpecError``): write ``FILE.toml`` or ``FILE.toml:NAME``."""
     if choice.endswith(".toml"):
         return Path(choice), ""
     if ".toml:" not in choice:
         return None
     file, _, name = choice.rpartition(".toml:")
+    if not name:
+        raise SpecError(
+            f"no name after ':' in {choice!r}; write FILE.toml (its only decomposition) or FILE.toml:NAME"
+        )
     return Path(file + ".toml"), name
 
 

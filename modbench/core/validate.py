@@ -19,28 +19,70 @@ from pathlib import Path
 from typing import Any
 
 from modbench.core.errors import ModbenchError
+from modbench.core.files import read_regular_text
 
 #: The largest seed (NumPy and torch take seeds below 2**63).
 MAX_SEED = 2**63 - 1
 #: A name that is used as one folder name (a module id, a matrix name, a run key): letters, digits,
 #: '_', '.', '-', starting with a letter or digit, so never '.', '..', a hidden name or a path.
-_PLAIN_NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.\-]*$")
+_PLAIN_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.\-]*")
+#: How deeply the values of a file read here may nest (a table in a list in a table ... is 3): far
+#: more than any modbench file needs, far less than what would exhaust Python's stack later.
+MAX_DEPTH = 32
 
 
 def is_plain_name(name: Any) -> bool:
-    return isinstance(name, str) and _PLAIN_NAME.match(name) is not None
+    """A name used as one folder name (``_PLAIN_NAME``, the whole string: no trailing newline)."""
+    return isinstance(name, str) and _PLAIN_NAME.fullmatch(name) is not None
+
+
+def refuse_duplicates(names: Any, where: str, what: str = "name") -> None:
+    """``ModbenchError`` naming ``where`` and the ``what`` that ``names`` (a list) holds more than once."""
+    repeated = sorted({repr(n) for n in names if list(names).count(n) > 1})
+    if repeated:
+        raise ModbenchError(
+            f"{where}: {', '.join(repeated)} listed more than once (each {what} is given once)"
+        )
+
+
+def too_deep(value: Any, limit: int = MAX_DEPTH) -> str | None:
+    """The key path (``settings.hidden[0]...``) at which ``value`` nests deeper than ``limit``
+    tables and lists, or None; walked without recursion, so any depth is measured."""
+    stack: list[tuple[Any, int, str]] = [(value, 0, "")]
+    while stack:
+        item, depth, path = stack.pop()
+        if not isinstance(item, dict | list):
+            continue
+        if depth >= limit:
+            shown = path if len(path) <= 60 else path[:60] + "..."
+            return shown.lstrip(".") or "(top)"
+        children = item.items() if isinstance(item, dict) else enumerate(item)
+        for key, child in children:
+            step = f".{key}" if isinstance(item, dict) else f"[{key}]"
+            stack.append((child, depth + 1, path + step))
+    return None
 
 
 def read_toml(path: Path, what: str, error: type[ModbenchError] = ModbenchError) -> dict[str, Any]:
-    """The table of the TOML file ``path`` (``what`` it holds, for the messages), or ``error`` in one line."""
+    """The table of the TOML file ``path`` (``what`` it holds, for the messages), or ``error`` in one
+    line: a file that is missing or not a regular file (a FIFO is refused, not read), not UTF-8,
+    not TOML, or nested deeper than ``MAX_DEPTH``."""
     try:
-        return tomllib.loads(path.read_text(encoding="utf-8"))
+        data = tomllib.loads(read_regular_text(path))
     except OSError as problem:
         raise error(f"{path}: cannot read the {what} ({problem.strerror or problem})") from None
     except UnicodeDecodeError:
         raise error(f"{path}: cannot read the {what} (not UTF-8 text)") from None
     except tomllib.TOMLDecodeError as problem:
         raise error(f"{path}: not valid TOML ({problem})") from None
+    except RecursionError:
+        raise error(
+            f"{path}: cannot read the {what} (nested too deeply; at most {MAX_DEPTH} levels)"
+        ) from None
+    deep = too_deep(data)
+    if deep is not None:
+        raise error(f"{path}: {deep}: nested more than {MAX_DEPTH} levels deep")
+    return data
 
 
 def refuse_unknown_keys(

@@ -28,18 +28,18 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import os
-import stat
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 from modbench.core.decompose import decomposed, located, named_file
 from modbench.core.errors import ModbenchError
+from modbench.core.files import read_regular
 from modbench.core.registry import task_spec
-from modbench.core.validate import MAX_SEED, is_plain_name, read_toml, refuse_unknown_keys
-from modbench.experiments.scenarios import Scenario, load_scenarios, parse_scenarios
+from modbench.core.validate import MAX_SEED, is_plain_name, read_toml, refuse_duplicates, refuse_unknown_keys
+from modbench.experiments.scenarios import Arm, Scenario, load_scenarios, parse_scenarios
 from modbench.experiments.store import config_digest
-from modbench.learn.agents import Budget
+from modbench.learn.agents import Budget, make_agent
 
 PROFILES = Path(__file__).resolve().parent / "profiles"
 MATRIX_KEYS = {
@@ -268,8 +268,8 @@ def check_file_setting(
             f"{where}: {setting} must be a string (a shipped name, FILE.toml or FILE.toml:NAME), "
             f"got {value!r}"
         )
-    found = located(value, folder)
     try:
+        found = located(value, folder)
         digest = None if named_file(found) is None else _file_digest(found)
         decomposed(task_spec(task), found)
     except ModbenchError as error:
@@ -289,9 +289,7 @@ def _file_digest(choice: str) -> str:
     naming its absolute path if it cannot be read (a FIFO or a folder is refused, not read)."""
     path = _file_of(choice)
     try:
-        if not stat.S_ISREG(path.stat().st_mode):
-            raise ModbenchError(f"cannot read the decomposition file {path} (not a regular file)")
-        return hashlib.sha256(path.read_bytes()).hexdigest()
+        return hashlib.sha256(read_regular(path)).hexdigest()
     except OSError as error:
         reason = error.strerror or error
         raise ModbenchError(f"cannot read the decomposition file {path} ({reason})") from None
@@ -332,7 +330,7 @@ def matrix_from_table(data: dict[str, Any], where: str, base: Path | None = None
     own = _own_scenarios(data, where, base, known)
     known = {**known, **own}
     names = data.get("scenarios", list(own))
-    if not isinstance(names, list) or not names:
+    if not isinstance(names, list) or not names or not all(isinstance(n, str) for n in names):
         raise ModbenchError(f"{where}: scenarios must be a non-empty list; choose from: {', '.join(known)}")
     for name in names:
         if name not in known:
@@ -355,6 +353,7 @@ def matrix_from_table(data: dict[str, Any], where: str, base: Path | None = None
             raise ModbenchError(
                 f"{where}: arms: unknown arm(s) {bad}; the scenarios have: {', '.join(valid)}"
             )
+        refuse_duplicates(arms, f"{where}: arms", "arm")  # an arm runs once per seed
         arms = tuple(arms)
     seeds = _seeds(data.get("seeds", [0]), f"{where}: seeds")
     name = data.get("name")
@@ -363,6 +362,9 @@ def matrix_from_table(data: dict[str, Any], where: str, base: Path | None = None
             f"{where}: name must be a plain name (letters, digits, '_', '.', '-'; it names the results "
             f"folder results/NAME), got {name!r}"
         )
+    description = data.get("description", "")
+    if not isinstance(description, str):
+        raise ModbenchError(f"{where}: description: must be a string, got {description!r}")
     budget_table = data.get("budget", {})
     budget = _budget(budget_table, f"{where}: budget")
     arm_tables = data.get("arm_budget", {})
@@ -408,10 +410,28 @@ def matrix_from_table(data: dict[str, Any], where: str, base: Path | None = None
                     found.sha256[setting], found.located[setting] = checked
             if found.sha256:
                 files[(scenario.name, arm.name)] = found
+            if arms is None or arm.name in arms:  # the arms the matrix runs: made with these settings
+                _check_settings(arm, settings, found, f"{where}: scenario {scenario.name}, arm {arm.name}")
     return Matrix(
-        name, str(data.get("description", "")), scenarios, tuple(seeds), budget, arms, settings, arm_budgets,
+        name, description, scenarios, tuple(seeds), budget, arms, settings, arm_budgets,
         files, arm_seeds,
     )  # fmt: skip
+
+
+def _check_settings(arm: Arm, settings: dict[str, Any], files: ArmFiles, where: str) -> None:
+    """Make the arm's agent with its settings (the matrix's ``[settings]`` merged in, as its runs
+    get them), so that an unknown setting or a bad value is refused on load, in one line naming
+    ``where`` and whether the arm's own settings or the matrix's ``[settings]`` hold it, instead of
+    failing each run."""
+    try:
+        make_agent(arm.agent, **{**settings, **arm.settings, **files.located})
+    except ModbenchError as merged:
+        located = {k: v for k, v in files.located.items() if k in arm.settings}
+        try:
+            make_agent(arm.agent, **{**arm.settings, **located})
+        except ModbenchError as own:
+            raise ModbenchError(f"{where}: settings: {own}") from None
+        raise ModbenchError(f"{where} ([settings]): {merged}") from None
 
 
 def _seeds(seeds: Any, where: str) -> tuple[int, ...]:
@@ -453,6 +473,13 @@ def _budget(table: Any, where: str) -> Budget:
         raise ModbenchError(f"{where} must be a table")
     refuse_unknown_keys(table, BUDGET_KEYS, where)
     try:
-        return Budget(**table)
-    except ModbenchError as error:
-        raise ModbenchError(f"{where}: {error}") from None
+        budget = Budget(**table)
+    except ModbenchError as error:  # "budget: epochs: ...": where names the budget already
+        raise ModbenchError(f"{where}: {str(error).removeprefix('budget: ')}") from None
+    if budget.epochs < 1:  # 0 (the evaluation before training alone) is for the Python API
+        raise ModbenchError(f"{where}: epochs must be an integer >= 1 (a matrix trains), got {budget.epochs}")
+    if "stop_window" in table and budget.stop_at_success is None:
+        raise ModbenchError(
+            f"{where}: stop_window needs stop_at_success (the rate the window's mean is compared with)"
+        )
+    return budget

@@ -29,6 +29,7 @@ import contextlib
 import io
 import json
 import logging
+import os
 import shutil
 import traceback
 from collections.abc import Callable
@@ -49,10 +50,11 @@ from modbench.experiments.store import (
     LOG_FILE,
     MATRIX_FILE,
     CorruptRunError,
-    finished_curve,
+    column_problems,
     is_finished,
     locked_results,
     move_aside,
+    read_finished_run,
     stand_in,
     write_failed_run,
     write_finished_run,
@@ -62,6 +64,8 @@ from modbench.experiments.workers import (
     StopSignals,
     local_results,
     ray_results,
+    run_identity,
+    set_checkpoint_aside,
     train_run,
 )
 
@@ -123,19 +127,39 @@ def run_one(
     ``config`` is recorded beside the run's own (the torch threads, say). Returns the curve rows.
 
     A finished run of the same configuration is not trained again; a folder holding anything else
-    (another run, other files) is refused with ``ModbenchError``, as is a setting the agent refuses
-    (nothing is written then). A run that crashes leaves ``error.txt`` and raises."""
+    (another run, other files, the failed run or the checkpoint of another configuration) is
+    refused with ``ModbenchError``, as is a setting the agent refuses (nothing is written then).
+    A folder inside a results folder (its parent holds ``matrix.json`` or ``.lock``) is written
+    only while that results folder's lock is held too: refused while ``modbench run`` (or another
+    command) holds it. A run that crashes leaves ``error.txt`` and raises."""
     if run_dir.exists() and not run_dir.is_dir():
         raise ModbenchError(f"{run_dir}: exists and is not a folder; pass another --out")
     expected = json.loads(json.dumps({**spec.config(), **config}))
     created = not run_dir.exists()
+    parent = run_dir.absolute().parent
     try:
-        return _run_one_locked(spec, run_dir, on_epoch, expected)
+        with contextlib.ExitStack() as stack:
+            if (parent / MATRIX_FILE).exists() or os.path.lexists(parent / LOCK_FILE):
+                stack.enter_context(locked_results(parent))  # a run of a results folder: one writer
+            return _run_one_locked(spec, run_dir, on_epoch, expected)
     except ModbenchError:
         if created:  # refused before anything was written: no folder left behind
             with contextlib.suppress(OSError):
                 run_dir.rmdir()
         raise
+
+
+def _refuse_another_configuration(run_dir: Path, what: str, recorded: Any, expected: dict[str, Any]) -> None:
+    """``ModbenchError`` (one line) unless ``recorded`` (a config) is ``expected`` in every field
+    ``expected`` has."""
+    from modbench.learn.checkpoint import differences
+
+    recorded = recorded if isinstance(recorded, dict) else {}
+    if {k: recorded.get(k) for k in expected} != expected:
+        raise ModbenchError(
+            f"{run_dir} holds {what} of another configuration ({differences(recorded, expected)}); "
+            "pass another --out or remove it"
+        )
 
 
 def _run_one_locked(
@@ -144,32 +168,44 @@ def _run_one_locked(
     from modbench.learn.checkpoint import (  # torch-heavy: imported when a run trains
         POLICY,
         checkpoint_problem,
+        checkpoint_run,
     )
 
     with locked_results(run_dir):
         if is_finished(run_dir):
-            recorded = read_json(run_dir / CONFIG_FILE) or {}
-            if {k: recorded.get(k) for k in expected} != expected:
+            try:
+                recorded, rows = read_finished_run(run_dir)
+            except CorruptRunError as error:
                 raise ModbenchError(
-                    f"{run_dir}: holds a finished run of another configuration; pass another --out, "
-                    "or remove it yourself"
-                )
-            return finished_curve(run_dir)
+                    f"{error}; that finished run is corrupted: remove it yourself, or pass another --out"
+                ) from None
+            _refuse_another_configuration(run_dir, "a finished run", recorded, expected)
+            return rows
         ours = {LOCK_FILE, RUN_CHECKPOINT, CORRUPT_DIR, ERROR_FILE, CONFIG_FILE, LOG_FILE}
         others = sorted(p.name for p in run_dir.iterdir() if p.name not in ours)
+        others = [name for name in others if not name.startswith(f"{RUN_CHECKPOINT}.")]  # .old, .tmp
         if others:
             raise ModbenchError(
                 f"{run_dir}: already holds {others} (an earlier run's files?); pass another --out, "
                 "or remove it yourself"
             )
+        if os.path.lexists(run_dir / CONFIG_FILE) or os.path.lexists(run_dir / ERROR_FILE):
+            what = "a failed run" if os.path.lexists(run_dir / ERROR_FILE) else "a run"
+            _refuse_another_configuration(run_dir, what, read_json(run_dir / CONFIG_FILE), expected)
         checkpoint = run_dir / RUN_CHECKPOINT
-        problem = checkpoint_problem(checkpoint)
+        identity = run_identity(spec)
+        owner = checkpoint_run(checkpoint)
+        if owner is not None and owner.get("key") != identity["key"]:
+            _refuse_another_configuration(run_dir, "a checkpoint", owner.get("config"), identity["config"])
+        problem = checkpoint_problem(checkpoint, identity)
         if problem is not None:
-            aside = move_aside(checkpoint, run_dir)
-            log.warning("%s; moved to %s: the run starts again from epoch 0", problem, aside)
+            moved = set_checkpoint_aside(checkpoint, run_dir)
+            log.warning(
+                "%s; moved to %s: the run starts again from epoch 0", problem, ", ".join(map(str, moved))
+            )
         log_text = io.StringIO()
         try:
-            result = train_run(spec, checkpoint, log_text, on_epoch)
+            result = train_run(spec, checkpoint, log_text, on_epoch, aside=run_dir)
         except ModbenchError:
             raise
         except Exception as error:
@@ -188,40 +224,68 @@ def _run_one_locked(
 
 def pending_runs(matrix: Matrix, results: Path, report: MatrixReport) -> list[RunSpec]:
     """The runs still to do, seed by seed (every arm's seed 0, then every arm's seed 1, ...): a
-    matrix stopped part-way has its arms at the same seeds, ready to compare."""
+    matrix stopped part-way has its arms at the same seeds, ready to compare. A finished run whose
+    files are corrupted (``read_finished_run``; ``column_problems`` among the finished runs of its
+    arm) is moved aside and redone; a checkpoint that does not match its run
+    (``checkpoint_problem``) is moved aside and its run starts again from epoch 0."""
     from modbench.learn.checkpoint import checkpoint_problem  # torch-heavy: imported when a matrix runs
 
+    specs = matrix.runs()
+    corrupt = corrupted_runs(specs, results)
+    standing = {
+        spec.key: found
+        for spec in specs
+        if not is_finished(results / spec.key)
+        and (found := stand_in(results, spec.key, spec.budget.epochs)) is not None
+    }
     todo = []
-    for spec in matrix.runs():
-        run_dir = results / spec.key
-        if (
-            not is_finished(run_dir)
-            and (standing := stand_in(results, spec.key, spec.budget.epochs)) is not None
-        ):
+    for spec in specs:
+        if spec.key in standing:
             log.info(
                 "%s: the finished run %s stands for it (stopped before its lower cap)",
                 spec.key,
-                standing.name,
+                standing[spec.key].name,
             )
             report.skipped.append(spec.key)
             continue
-        if is_finished(run_dir):
-            try:
-                finished_curve(run_dir)
-                report.skipped.append(spec.key)
-                continue
-            except CorruptRunError as error:
-                aside = move_aside(run_dir, results)
-                log.warning("%s; moved to %s and redoing the run", error, aside)
-                report.redone_corrupt.append(spec.key)
+        if is_finished(results / spec.key) and spec.key not in corrupt:
+            report.skipped.append(spec.key)
+            continue
+        if spec.key in corrupt:
+            aside = move_aside(results / spec.key, results)
+            log.warning("%s; moved to %s and redoing the run", corrupt[spec.key], aside)
+            report.redone_corrupt.append(spec.key)
         checkpoint = results / CHECKPOINTS / spec.key
-        problem = checkpoint_problem(checkpoint)
+        problem = checkpoint_problem(checkpoint, run_identity(spec))
         if problem is not None:
-            aside = move_aside(checkpoint, results)
-            log.warning("%s; moved to %s: the run starts again from epoch 0", problem, aside)
+            moved = set_checkpoint_aside(checkpoint, results)
+            log.warning(
+                "%s; moved to %s: the run starts again from epoch 0", problem, ", ".join(map(str, moved))
+            )
             report.reset_checkpoints.append(spec.key)
         todo.append(spec)
     return sorted(todo, key=lambda spec: spec.seed)
+
+
+def corrupted_runs(specs: list[RunSpec], results: Path) -> dict[str, str]:
+    """Run key -> why its finished run in ``results`` is corrupted, for the runs of ``specs`` with
+    a finished folder of their own: files that ``read_finished_run`` refuses, or a curve without
+    module columns that the other finished runs of its arm have (``column_problems``). Reads only."""
+    corrupt: dict[str, str] = {}
+    sound: dict[tuple[str, str], dict[str, list[dict[str, float]]]] = {}
+    for spec in specs:
+        if not is_finished(results / spec.key):
+            continue
+        try:
+            _, rows = read_finished_run(results / spec.key)
+        except CorruptRunError as error:
+            corrupt[spec.key] = str(error)
+        else:
+            sound.setdefault((spec.scenario, spec.arm), {})[spec.key] = rows
+    for curves in sound.values():
+        for key, problem in column_problems(curves).items():
+            corrupt[key] = f"{results / key}: {problem}"
+    return corrupt
 
 
 @dataclass(frozen=True)
@@ -241,20 +305,27 @@ def plan(matrix: Matrix, results: Path) -> list[PlannedRun]:
     agent and task in ``results`` took (evaluations included). Reads only: nothing is moved or written."""
     from modbench.core.registry import task_spec
     from modbench.learn.agents import make_agent
-    from modbench.learn.checkpoint import checkpoint_epoch
+    from modbench.learn.checkpoint import checkpoint_epoch, checkpoint_problem
 
     rates = _seconds_per_env_step(results)
+    corrupt = corrupted_runs(matrix.runs(), results)
     planned = []
     for spec in sorted(matrix.runs(), key=lambda s: s.seed):
         done_epochs = 0
-        if is_finished(results / spec.key):
+        checkpoint = results / CHECKPOINTS / spec.key
+        corrupted = spec.key in corrupt
+        if is_finished(results / spec.key) and not corrupted:
             status, done_epochs = "finished", spec.budget.epochs
-        elif (standing := stand_in(results, spec.key, spec.budget.epochs)) is not None:
+        elif not corrupted and (standing := stand_in(results, spec.key, spec.budget.epochs)) is not None:
             status, done_epochs = f"finished: {standing.name} stands for it", spec.budget.epochs
-        elif (epoch := checkpoint_epoch(results / CHECKPOINTS / spec.key)) is not None:
+        elif checkpoint_problem(checkpoint, run_identity(spec)) is not None:
+            status = "to run (its checkpoint does not match it: set aside, from epoch 0)"
+        elif (epoch := checkpoint_epoch(checkpoint)) is not None:
             status, done_epochs = f"resumes after epoch {epoch}", epoch
         else:
             status = "to run"
+        if corrupted:
+            status += " (its finished files are corrupted: moved aside and redone)"
         steps_per_epoch = (
             spec.budget.cycles * spec.budget.episodes_per_cycle * task_spec(spec.task).max_episode_steps
         )
@@ -273,8 +344,7 @@ def _seconds_per_env_step(results: Path) -> dict[tuple[str, str], float]:
         return {}
     for done in results.glob(f"*/{DONE_FILE}"):
         try:
-            rows = finished_curve(done.parent)
-            config = read_json(done.parent / CONFIG_FILE) or {}
+            config, rows = read_finished_run(done.parent)
             key = (str(config["agent"]), str(config["task"]))
         except (CorruptRunError, KeyError):
             continue
@@ -365,6 +435,8 @@ def _run_locked(
                 else:  # finished meanwhile (by a driver that did not lock the folder): left as it is
                     report.skipped.append(spec.key)
             else:
+                if result.get("reset_checkpoint") and spec.key not in report.reset_checkpoints:
+                    report.reset_checkpoints.append(spec.key)  # its learners refused it: set aside
                 config["resolved_settings"] = result["resolved_settings"]
                 config["resumed_from_epoch"] = result["resumed_from_epoch"]
                 write_finished_run(

@@ -22,18 +22,21 @@ import json
 import logging
 import math
 import os
+import re
 import shutil
 import socket
+import stat
 import sys
 import time
-from collections.abc import Iterator
+from collections.abc import Iterator, Mapping
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
 from modbench.core.errors import ModbenchError
-from modbench.core.files import atomic_write_text, write_json
+from modbench.core.files import atomic_write_text, read_regular_text, write_json
 
 log = logging.getLogger(__name__)
+K = TypeVar("K")  # what names a run (its folder name, its path)
 
 CONFIG_FILE = "config.json"
 PROVENANCE_FILE = "provenance.json"
@@ -157,8 +160,7 @@ def check_curve(rows: list[dict[str, Any]]) -> str | None:
 
 
 def _parse_curve(run_dir: Path) -> list[dict[str, Any]]:
-    with open(run_dir / CURVE_FILE, encoding="utf-8", newline="") as handle:
-        rows = list(csv.DictReader(handle))
+    rows = list(csv.DictReader(io.StringIO(read_regular_text(run_dir / CURVE_FILE), newline="")))
     parsed: list[dict[str, Any]] = []
     for row in rows:
         out: dict[str, Any] = {}
@@ -173,23 +175,140 @@ def _parse_curve(run_dir: Path) -> list[dict[str, Any]]:
 
 def finished_curve(run_dir: Path) -> list[dict[str, float]]:
     """The curve of a finished run; ``CorruptRunError`` if DONE is there but the files are not
-    sound: an unreadable or malformed curve (``check_curve``), or a config, run info or provenance
-    that is not a JSON object."""
+    sound (``read_finished_run``)."""
+    return read_finished_run(run_dir)[1]
+
+
+def read_finished_run(run_dir: Path) -> tuple[dict[str, Any], list[dict[str, float]]]:
+    """The config and the curve of a finished run; ``CorruptRunError`` if DONE is there but the
+    files are not sound: a file that is not a regular file (a FIFO is refused, never opened), an
+    unreadable or malformed curve (``check_curve``), a config, run info or provenance that is not
+    a JSON object, or a curve that does not match its config (``run_problem``: cut short, longer
+    than its budget, env steps its budget cannot give, or a folder named as a run key that its
+    config does not hash to)."""
     try:
         rows = _parse_curve(run_dir)
-        config = json.loads((run_dir / CONFIG_FILE).read_text(encoding="utf-8"))
-        others = [json.loads(p.read_text(encoding="utf-8")) for p in (run_dir / RUN_INFO_FILE,
+        config = json.loads(read_regular_text(run_dir / CONFIG_FILE))
+        others = [json.loads(read_regular_text(p)) for p in (run_dir / RUN_INFO_FILE,
                   run_dir / PROVENANCE_FILE) if p.exists()]  # fmt: skip
-    except (OSError, ValueError, csv.Error) as error:
+    except (OSError, ValueError, csv.Error, RecursionError) as error:
         raise CorruptRunError(f"{run_dir}: unreadable run files ({error})") from None
     problem = check_curve(rows)
     if problem is None and not all(isinstance(d, dict) for d in (config, *others)):
         problem = "config.json, run_info.json or provenance.json is not a JSON object"
     if problem is None and not isinstance(config.get("budget"), dict):
         problem = "config.json has no budget table"
+    if problem is None:
+        problem = run_problem(rows, config, run_dir.name)
     if problem is not None:
         raise CorruptRunError(f"{run_dir}: {problem}")
-    return rows
+    return config, rows
+
+
+#: A folder named like a run key (``RunSpec.key``: ``scenario.arm.seedS.<10 hex digits>``);
+#: other names (``modbench train --out`` folders) have no key to check.
+RUN_KEY = re.compile(r".+\.seed\d+\.[0-9a-f]{10}", re.DOTALL)
+_BUDGET_DEFAULTS = {"cycles": 50, "rollouts_per_cycle": 2, "workers_equivalent": 1, "stop_window": 1}
+
+
+def _budget_of(config: dict[str, Any]) -> dict[str, Any] | str:
+    """The budget numbers ``run_problem`` checks a curve against (``modbench.learn.agents.Budget``'s
+    fields, its defaults for those a config leaves out), or what is wrong with them."""
+    budget = config.get("budget")
+    if not isinstance(budget, dict):
+        return "config.json has no budget table"
+    out: dict[str, Any] = {}
+    for name, default in {"epochs": None, **_BUDGET_DEFAULTS}.items():
+        value = budget.get(name, default)
+        if type(value) is not int or value < (0 if name == "epochs" else 1):
+            return f"config.json: budget.{name} = {value!r} is not a budget's integer"
+        out[name] = value
+    level = budget.get(STOP_RULE)
+    if level is not None and (type(level) not in (int, float) or not 0.0 <= level <= 1.0):
+        return f"config.json: budget.{STOP_RULE} = {level!r} is not a rate in [0, 1]"
+    out[STOP_RULE] = level
+    return out
+
+
+def _stop_rule_met(rows: list[dict[str, Any]], level: float, window: int) -> bool:
+    """``modbench.learn.agents.Budget.stops_after`` on curve rows: the mean test success of the last
+    ``window`` evaluations after epoch 0 reached ``level``."""
+    trained = [row["success_rate"] for row in rows if row["epoch"] > 0][-window:]
+    return len(trained) == window and sum(trained) / window >= level
+
+
+def run_problem(
+    rows: list[dict[str, Any]], config: dict[str, Any], name: str | None = None, finished: bool = True
+) -> str | None:
+    """What makes a curve (sound by ``check_curve``) not the curve of the run ``config`` describes
+    (None: nothing). ``finished``: the curve of a finished run, else one so far (a checkpoint's).
+
+    - its epochs: no curve goes past its budget's epochs; a finished run ends at its budget's last
+      epoch, or before it only where its stop rule (``stop_at_success`` over ``stop_window``
+      evaluations) was met at its last epoch;
+    - its env steps: epoch ``e`` took ``e * cycles * episodes per cycle`` episodes, each at least
+      one step and, for a task registered here, at most its ``max_episode_steps``;
+    - its key: a folder ``name`` that looks like a run key (``RUN_KEY``) must be the key its
+      config's ``KEY_FIELDS`` hash to (``config_digest``).
+
+    Its module columns are checked against the other runs of its arm (``column_problems``)."""
+    budget = _budget_of(config)
+    if isinstance(budget, str):
+        return budget
+    epochs, level, window = budget["epochs"], budget[STOP_RULE], budget["stop_window"]
+    last = int(rows[-1]["epoch"])
+    if last > epochs:
+        return f"curve.csv goes on to epoch {last}, past its budget's {epochs} epochs"
+    if finished and last < epochs:
+        if level is None:
+            return f"curve.csv ends at epoch {last} of its budget's {epochs} with no stop rule: cut short"
+        if not _stop_rule_met(rows, level, window):
+            return (
+                f"curve.csv ends at epoch {last} of its budget's {epochs}, but its stop rule "
+                f"({STOP_RULE} = {level:g} over {window} evaluation(s)) was not met there: cut short"
+            )
+    episodes = budget["cycles"] * budget["rollouts_per_cycle"] * budget["workers_equivalent"]
+    longest = _episode_steps(config.get("task"))
+    for i, row in enumerate(rows):
+        least = int(row["epoch"]) * episodes
+        most = least * longest if longest is not None else math.inf
+        if not least <= row["env_steps"] <= most:
+            bound = f"[{least}, {most}]" if longest is not None else f"at least {least}"
+            return (
+                f"curve.csv row {i + 1}: env_steps = {row['env_steps']:g} at epoch {int(row['epoch'])}, "
+                f"not the {bound} its budget gives ({episodes} episodes an epoch"
+                + (f" of at most {longest} steps)" if longest is not None else ")")
+            )
+    if name is not None and RUN_KEY.fullmatch(name):
+        expected = f"{config.get('scenario')}.{config.get('arm')}.seed{config.get('seed')}."
+        expected += config_digest(config)
+        if name != expected:
+            return f"its folder is the run key {name}, but its config.json hashes to the key {expected}"
+    return None
+
+
+def _episode_steps(task: Any) -> int | None:
+    """The most steps an episode of ``task`` takes, if the task is registered in this process."""
+    from modbench.core.registry import task_spec
+
+    try:
+        return int(task_spec(str(task)).max_episode_steps)
+    except ModbenchError:
+        return None
+
+
+def column_problems(curves: Mapping[K, list[dict[str, Any]]]) -> dict[K, str]:
+    """The finished runs of one arm of one scenario (name -> curve rows) whose curve lacks a
+    ``success/<module>`` column that another of them has, with what it lacks: every run of an arm
+    evaluates the same modules, and a run without some would silently drop the arm's per-module
+    metrics. (Where every run lacks the same column, nothing here can tell.)"""
+    columns = {name: {c for c in rows[0] if c.startswith("success/")} for name, rows in curves.items()}
+    every = set().union(*columns.values())
+    return {
+        name: f"curve.csv lacks the column(s) {sorted(every - own)} that the other runs of its arm have"
+        for name, own in columns.items()
+        if every - own
+    }
 
 
 def move_aside(path: Path, results: Path) -> Path:
@@ -231,9 +350,8 @@ def stand_in(results: Path, key: str, cap: int) -> Path | None:
         if candidate.name == key or not is_finished(candidate):
             continue
         try:
-            rows = finished_curve(candidate)
-            config = json.loads((candidate / CONFIG_FILE).read_text(encoding="utf-8"))
-        except (CorruptRunError, OSError, ValueError):
+            config, rows = read_finished_run(candidate)
+        except CorruptRunError:
             continue
         budget, last = config["budget"], rows[-1]["epoch"]
         own_cap = budget.get("epochs")
@@ -244,20 +362,66 @@ def stand_in(results: Path, key: str, cap: int) -> Path | None:
     return None
 
 
+def results_folder_problem(root: Path) -> str | None:
+    """Why ``root`` is not a folder to read runs from (None: it is one): missing, a file, a loop
+    of symbolic links, unreadable."""
+    try:
+        mode = os.stat(root).st_mode
+    except FileNotFoundError:
+        return f"{root}: no such results folder"
+    except OSError as error:
+        if error.errno == errno.ELOOP:
+            return f"{root}: a loop of symbolic links, not a results folder"
+        return f"{root}: cannot be read ({error.strerror or error})"
+    if not stat.S_ISDIR(mode):
+        return f"{root}: not a folder (a results folder holds one folder per run)"
+    return None
+
+
 def load_results(root: Path) -> Any:
-    """Every finished run under ``root`` as one long pandas DataFrame (one row per run and epoch)."""
+    """Every finished run under ``root`` as one long pandas DataFrame (one row per run and epoch).
+
+    ``ModbenchError`` (one line) if ``root`` is missing, not a folder or a loop of symbolic links.
+    A finished run whose files are corrupted (``read_finished_run``: unreadable, not regular files,
+    malformed, or not matching its config; ``column_problems``: without module columns the other
+    runs of its arm have) is left out with a warning; ``frame.attrs["skipped"]`` maps the folder
+    name of each run left out to why (empty: none)."""
     import pandas as pd
 
-    frames = []
+    from modbench.experiments.builtins import load_builtin_tasks
+
+    problem = results_folder_problem(root)
+    if problem is not None:
+        raise ModbenchError(problem)
+    load_builtin_tasks()  # the runs' env steps are checked against their task's episode length
+    found: dict[str, tuple[dict[str, Any], list[dict[str, float]]]] = {}
+    skipped: dict[str, str] = {}
     for done in sorted(root.glob(f"*/{DONE_FILE}")):
-        run_dir = done.parent
-        config = json.loads((run_dir / CONFIG_FILE).read_text(encoding="utf-8"))
-        frame = pd.DataFrame(finished_curve(run_dir))
+        try:
+            found[done.parent.name] = read_finished_run(done.parent)
+        except CorruptRunError as error:
+            skipped[done.parent.name] = str(error)
+    arms: dict[tuple[Any, Any], dict[str, list[dict[str, float]]]] = {}
+    for name, (config, rows) in found.items():
+        arms.setdefault((config.get("scenario"), config.get("arm")), {})[name] = rows
+    for curves in arms.values():
+        for name, problem in column_problems(curves).items():
+            skipped[name] = f"{root / name}: {problem}"
+    for reason in skipped.values():
+        log.warning("%s; left out of the results", reason)
+    frames = []
+    for name, (config, rows) in found.items():
+        if name in skipped:
+            continue
+        run_dir = root / name
+        frame = pd.DataFrame(rows)
         for key in ("scenario", "arm", "agent", "task", "seed"):
             frame.insert(0, key, config.get(key))
         frame.insert(0, "run", run_dir.name)
         frames.append(frame)
-    return pd.concat(frames, ignore_index=True) if frames else pd.DataFrame()
+    result = pd.concat(frames, ignore_index=True) if frames else pd.DataFrame()
+    result.attrs["skipped"] = skipped
+    return result
 
 
 # --- one writer per results folder ----------------------------------------------------------------

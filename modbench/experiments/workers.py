@@ -6,6 +6,7 @@ Ray backends that yield finished runs to the driver, and the stop signals they o
 from __future__ import annotations
 
 import io
+import json
 import logging
 import multiprocessing
 import os
@@ -135,12 +136,13 @@ def _end_with_the_driver(driver: int) -> None:
         os._exit(1)
 
 
-def execute(spec: RunSpec, checkpoint: Path | None = None) -> dict[str, Any]:
-    """Train one run (in a worker), resuming from ``checkpoint`` if one is there; returns what
-    the driver writes, or the error."""
+def execute(spec: RunSpec, checkpoint: Path | None = None, aside: Path | None = None) -> dict[str, Any]:
+    """Train one run (in a worker), resuming from ``checkpoint`` if one is there (``aside``: the
+    folder whose ``.corrupt/`` takes a checkpoint that does not match the run, see
+    ``train_run``); returns what the driver writes, or the error."""
     log_text = io.StringIO()
     try:
-        return train_run(spec, checkpoint, log_text)
+        return train_run(spec, checkpoint, log_text, aside=aside)
     except Exception as error:  # noqa: BLE001 - a failed run is recorded, the matrix goes on
         return {
             "error": f"{type(error).__name__}: {error}\n\n{traceback.format_exc()}",
@@ -148,13 +150,43 @@ def execute(spec: RunSpec, checkpoint: Path | None = None) -> dict[str, Any]:
         }
 
 
+def run_identity(spec: RunSpec) -> dict[str, Any]:
+    """What a checkpoint records of the run it belongs to, and is compared with before it is
+    resumed (``modbench.learn.checkpoint.claim_checkpoint``): the run's key and config (as JSON)."""
+    return {"key": spec.key, "config": json.loads(json.dumps(spec.config()))}
+
+
+def set_checkpoint_aside(checkpoint: Path, aside: Path) -> list[Path]:
+    """Move a checkpoint that does not match its run, with its ``.old`` and ``.tmp`` leftovers,
+    into ``aside/.corrupt/`` (never deleted); returns where they went."""
+    from modbench.experiments.store import move_aside
+    from modbench.learn.checkpoint import checkpoint_paths
+
+    return [move_aside(path, aside) for path in checkpoint_paths(checkpoint)]
+
+
 def train_run(
-    spec: RunSpec, checkpoint: Path | None, log_text: io.StringIO, on_epoch: OnEpoch | None = None
+    spec: RunSpec,
+    checkpoint: Path | None,
+    log_text: io.StringIO,
+    on_epoch: OnEpoch | None = None,
+    aside: Path | None = None,
 ) -> dict[str, Any]:
-    """Train ``spec`` (its log into ``log_text``); what the driver writes of a finished run."""
+    """Train ``spec`` (its log into ``log_text``); what the driver writes of a finished run.
+
+    With a ``checkpoint`` folder, the run resumes from the checkpoint there if it is one of this
+    run (``checkpoint_problem`` with ``run_identity``) and its learners take it
+    (``load_checkpoint``); any other checkpoint is moved into ``aside/.corrupt/`` (default: the
+    checkpoint's parent folder) with a warning, and the run starts from epoch 0 (``reset_checkpoint``
+    in the result says why; None when nothing was set aside)."""
     from modbench.core.provenance import provenance
     from modbench.learn.agents import make_agent
-    from modbench.learn.checkpoint import checkpoint_epoch
+    from modbench.learn.checkpoint import (
+        CheckpointMismatch,
+        checkpoint_epoch,
+        checkpoint_problem,
+        claim_checkpoint,
+    )
 
     handler = logging.StreamHandler(log_text)
     handler.setFormatter(logging.Formatter("%(asctime)s %(levelname)s %(name)s: %(message)s"))
@@ -163,18 +195,40 @@ def train_run(
     root.addHandler(handler)
     root.setLevel(logging.INFO)
     logging.captureWarnings(True)
+    identity = run_identity(spec)
+    reset: str | None = None
+
+    def set_aside(problem: str) -> None:
+        assert checkpoint is not None
+        moved = set_checkpoint_aside(checkpoint, aside if aside is not None else checkpoint.parent)
+        log.warning("%s; moved to %s: the run starts again from epoch 0", problem, ", ".join(map(str, moved)))
+        claim_checkpoint(checkpoint, identity)
+
     try:
         log.info("run %s: agent %s on %s, seed %d", spec.key, spec.agent, spec.task, spec.seed)
         spec.refuse_changed_files()  # the content its key records, or nothing
         agent = make_agent(spec.agent, **spec.run_settings)
-        resumed = checkpoint_epoch(checkpoint) if checkpoint is not None else None
+        resumed = None
+        if checkpoint is not None:
+            reset = checkpoint_problem(checkpoint, identity)
+            if reset is not None:
+                set_aside(reset)
+            claim_checkpoint(checkpoint, identity)
+            resumed = checkpoint_epoch(checkpoint)
         if resumed is not None:  # this log holds this attempt only; config.json records the epoch too
             log.info("resuming from its checkpoint after epoch %d", resumed)
-        curve = agent.train(spec.task, spec.budget, spec.seed, on_epoch=on_epoch, checkpoint=checkpoint)
+        try:
+            curve = agent.train(spec.task, spec.budget, spec.seed, on_epoch=on_epoch, checkpoint=checkpoint)
+        except CheckpointMismatch as error:  # its learners refused it, maybe after taking part of it
+            reset, resumed = str(error), None
+            set_aside(reset)
+            agent = make_agent(spec.agent, **spec.run_settings)  # nothing of the refused one kept
+            curve = agent.train(spec.task, spec.budget, spec.seed, on_epoch=on_epoch, checkpoint=checkpoint)
         log.info("finished: %d evaluations, last test success %.2f", len(curve), curve[-1].success_rate)
         return {
             "log": log_text.getvalue(),
             "resumed_from_epoch": resumed,
+            "reset_checkpoint": reset,
             "rows": [p.row() for p in curve],
             "run_info": agent.run_info(),
             "resolved_settings": agent.settings(),
@@ -185,9 +239,9 @@ def train_run(
         root.setLevel(level)
 
 
-def execute_on_ray(spec: RunSpec, checkpoint: Path) -> dict[str, Any]:
+def execute_on_ray(spec: RunSpec, checkpoint: Path, aside: Path | None = None) -> dict[str, Any]:
     setup_worker()  # Ray's workers keep Ray's signal handling
-    return execute(spec, checkpoint)
+    return execute(spec, checkpoint, aside)
 
 
 Outcome = tuple[RunSpec, dict[str, Any]] | None  # None: nothing finished within PROGRESS_SECONDS
@@ -241,7 +295,10 @@ def local_results(
     try:
         if not stop():
             with _sigint_blocked():  # the workers start here: see _sigint_blocked
-                futures = {pool.submit(execute, spec, checkpoints / spec.key): spec for spec in todo}
+                futures = {
+                    pool.submit(execute, spec, checkpoints / spec.key, checkpoints.parent): spec
+                    for spec in todo
+                }
         pending = set(futures)
         shown = time.monotonic()
         while pending and not stop():
@@ -300,7 +357,7 @@ def ray_results(
     try:
         remote = ray.remote(num_cpus=1)(execute_on_ray)
         if not stop():
-            pending = {remote.remote(spec, checkpoints / spec.key): spec for spec in todo}
+            pending = {remote.remote(spec, checkpoints / spec.key, checkpoints.parent): spec for spec in todo}
         shown = time.monotonic()
         while pending and not stop():
             ready, _ = ray.wait(list(pending), num_returns=1, timeout=POLL_SECONDS)

@@ -23,6 +23,11 @@ if TYPE_CHECKING:
     import gymnasium
 
 
+#: The largest count a budget field may hold (epochs, cycles, rollouts, updates, test episodes, ...):
+#: far beyond any run (the thesis campaign's longest cap is 200 epochs), far below a typo's 1e300.
+MAX_BUDGET_COUNT = 100_000
+
+
 @dataclass(frozen=True)
 class Budget:
     """The epoch structure of the thesis protocol (section 5.1) and of baselines HER.
@@ -50,9 +55,17 @@ class Budget:
         for name, value in asdict(self).items():
             if name == "stop_at_success":
                 continue
-            minimum = 0 if name == "epochs" else 1
+            minimum = 0 if name == "epochs" else 1  # 0 epochs: the evaluation before training only
             if value < minimum:
                 raise ModbenchError(f"budget: {name} must be an integer >= {minimum}, got {value!r}")
+            if value > MAX_BUDGET_COUNT:
+                shown = value if value < 10**9 else f"{value:.3g}" if value < 2**1023 else "more"
+                raise ModbenchError(f"budget: {name} must be an integer <= {MAX_BUDGET_COUNT:,}, got {shown}")
+        if self.stop_window != 1 and self.stop_at_success is None:
+            raise ModbenchError(
+                f"budget: stop_window needs stop_at_success (the rate its mean of {self.stop_window} "
+                "evaluations is compared with)"
+            )
 
     def stops_after(self, curve: list[EvalPoint]) -> bool:
         """Whether training ends after the last epoch of ``curve``: the mean test success of its last

@@ -13,7 +13,7 @@ import dataclasses
 from dataclasses import asdict, dataclass
 from typing import Any, ClassVar
 
-from modbench.core.validate import check_dataclass
+from modbench.core.validate import check_dataclass, refuse_unknown_keys
 from modbench.learn.agents import Agent, Budget
 from modbench.learn.ddpg import DDPGConfig
 
@@ -36,6 +36,8 @@ class LearnerAgent(Agent):
 
     def __init__(self, device: str = "cpu", **settings: Any) -> None:
         own = {f.name for f in dataclasses.fields(self.Settings)}
+        valid = own | {f.name for f in dataclasses.fields(DDPGConfig)} | {"device"}
+        refuse_unknown_keys(settings, valid, f"agent {self.name!r}: bad setting")  # one line naming the key
         self.own = self.Settings(**{k: v for k, v in settings.items() if k in own})
         self.own.check(self.name)
         self.device = device

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import copy
 import dataclasses
+import itertools
 from dataclasses import dataclass, fields
 
 import numpy as np
@@ -52,6 +53,11 @@ class DDPGConfig:
 
     def __post_init__(self) -> None:
         check_dataclass(self, "ddpg config")
+        if self.gamma is not None and not 0.0 < self.gamma < 1.0:  # the return bound is 1 / (1 - gamma)
+            raise ModbenchError(f"ddpg config: gamma must lie in (0, 1), got {self.gamma}")
+        for name in ("max_u", "norm_eps"):  # an action bound of 0 never moves; std 0 divides by zero
+            if getattr(self, name) <= 0:
+                raise ModbenchError(f"ddpg config: {name} must be > 0, got {getattr(self, name)}")
         for f in fields(self):
             value = getattr(self, f.name)
             if f.name == "hidden":
@@ -59,10 +65,38 @@ class DDPGConfig:
                     raise ModbenchError(f"ddpg config: hidden must be positive layer sizes, got {value}")
             elif value is not None and value < 0:
                 raise ModbenchError(f"ddpg config: {f.name} must be >= 0, got {value}")
+        _check_hidden(self.hidden)
         if self.batch_size < 1 or self.buffer_size < 1:
             raise ModbenchError("ddpg config: batch_size and buffer_size must be >= 1")
         if not 0.0 <= self.polyak <= 1.0 or not 0.0 <= self.random_eps <= 1.0:
             raise ModbenchError("ddpg config: polyak and random_eps must lie in [0, 1]")
+
+
+#: The widest hidden layer, the most hidden layers and the most parameters between the hidden
+#: layers of one network that a config may ask for: beyond them a network (times four: actor,
+#: critic and their targets, and Adam's moments besides) would not fit a machine's memory, or would
+#: train for ever; the thesis' networks are 3 x 256.
+MAX_LAYER_WIDTH = 8192
+MAX_HIDDEN_LAYERS = 64
+MAX_HIDDEN_PARAMETERS = 100_000_000
+
+
+def _check_hidden(hidden: tuple[int, ...]) -> None:
+    wide = [h for h in hidden if h > MAX_LAYER_WIDTH]
+    if wide:
+        raise ModbenchError(
+            f"ddpg config: hidden: a layer of {wide[0]} units is wider than {MAX_LAYER_WIDTH} (its weights "
+            "would not fit this machine's memory); use narrower layers"
+        )
+    if len(hidden) > MAX_HIDDEN_LAYERS:
+        raise ModbenchError(f"ddpg config: hidden: {len(hidden)} layers, more than {MAX_HIDDEN_LAYERS}")
+    parameters = sum(a * b + b for a, b in itertools.pairwise(hidden))
+    if parameters > MAX_HIDDEN_PARAMETERS:
+        raise ModbenchError(
+            f"ddpg config: hidden: {list(hidden)} has {parameters:,} parameters between its layers, "
+            f"more than {MAX_HIDDEN_PARAMETERS:,} (each of actor, critic and their targets would need "
+            f"{4 * parameters / 2**30:,.1f} GiB); use fewer or narrower layers"
+        )
 
 
 def mlp(sizes: list[int], out_activation: nn.Module | None = None) -> nn.Sequential:

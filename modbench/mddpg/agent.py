@@ -34,7 +34,7 @@ import numpy as np
 
 from modbench import __version__
 from modbench.core.decompose import DEFAULT as DEFAULT_DECOMPOSITION
-from modbench.core.decompose import decomposed
+from modbench.core.decompose import decomposed, register_skills
 from modbench.core.episodes import Episode
 from modbench.core.errors import ModbenchError
 from modbench.core.features import ACTION_DIM
@@ -42,6 +42,7 @@ from modbench.core.modules import Composer, ModuleView
 from modbench.core.provenance import git_commit
 from modbench.core.registry import task_spec
 from modbench.core.spec import TaskSpec
+from modbench.core.validate import refuse_duplicates
 from modbench.learn.agents import Budget, EvalPoint, TargetRun, register_agent
 from modbench.learn.base import AgentSettings, LearnerAgent
 from modbench.learn.ddpg import (
@@ -54,7 +55,7 @@ from modbench.learn.ddpg import (
 from modbench.learn.replay import Segment
 from modbench.learn.training import train_loop
 from modbench.mddpg.repository import SHIPPED, ModuleDescriptor, ModuleRepository, RepositoryError
-from modbench.mddpg.similarity import SCORING_VERSION, Match, rank
+from modbench.mddpg.similarity import SCORING_VERSION, Match, rank, shipped_relatedness
 
 TRANSFER_MODES = ("none", "hard", "soft")
 SOFT_METHODS = ("distill", "average")
@@ -142,6 +143,10 @@ class MDDPGSettings(AgentSettings):
             )
         if self.soft_k < 1:
             raise ModbenchError(f"{agent}: soft_k must be >= 1")
+        for name in ("force", "frozen"):  # a module named twice is a typo for another module
+            listed = getattr(self, name)
+            if isinstance(listed, list):
+                refuse_duplicates(listed, f"{agent}: {name}", "module")
 
 
 class MDDPGAgent(LearnerAgent):
@@ -318,3 +323,6 @@ class MDDPGAgent(LearnerAgent):
 
 
 register_agent("mddpg", MDDPGAgent)
+# The skills skills.toml relates are known skills: a decomposition file may name them (besides
+# those of the shipped decompositions), a misspelt one is refused (modbench.core.decompose).
+register_skills(skill for pair in shipped_relatedness().pairs for skill in pair)

@@ -146,7 +146,7 @@ class ModuleRepository:
         path = entry / DESCRIPTOR
         try:
             data = json.loads(path.read_text(encoding="utf-8"))
-        except (OSError, UnicodeDecodeError, json.JSONDecodeError) as error:
+        except (OSError, UnicodeDecodeError, json.JSONDecodeError, RecursionError) as error:
             raise RepositoryError(f"{path}: unreadable descriptor ({error})") from None
         return ModuleDescriptor.from_json(data, path)
 

@@ -138,8 +138,13 @@ def test_time_to_threshold_uses_each_runs_own_evaluations(results):
     assert first.value == pytest.approx(3.0) and first.n_censored == 1
     km = row("mddpg-from-reach", "ttt_km_median_epochs")  # S: 2/3 after epoch 3, 1/3 after 4
     assert km.value == 4.0 and math.isnan(km.low) and km.interval_label.startswith("no interval")
-    # the mean curve over seeds (stopped runs carried): 0.2, 0.3, 0.5, 0.617 -> epoch 3
+    # the mean curve over seeds, up to epoch 3 (every run's own): 0.2, 0.3, 0.5, 0.617 -> epoch 3
     assert row("mddpg-from-reach", "ttt_seed_mean_epochs").value == 3.0
+    # mddpg-scratch's seed 0 stopped at epoch 2: its mean curve is read only to there
+    assert (
+        "within 2 epochs (the epochs every run evaluated)"
+        in row("mddpg-scratch", "ttt_seed_mean_epochs").note
+    )
     # a run the stop rule (at 60%) ended counts as reached at its last epoch, 2, even though its
     # mean of 3 there is 0.3; its module was not what the rule looked at, so it stays censored
     scratch = row("mddpg-scratch", "ttt_epochs")

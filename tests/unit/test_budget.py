@@ -25,7 +25,8 @@ def test_a_budget_without_a_window_is_recorded_as_before_the_window_existed():
     assert "stop_window" not in Budget().record()
     assert Budget().record() == {k: v for k, v in dataclasses.asdict(Budget()).items() if k != "stop_window"}
     assert Budget(stop_at_success=0.6, stop_window=3).record()["stop_window"] == 3
-    assert Budget(**Budget(stop_window=3).record()) == Budget(stop_window=3)
+    windowed = Budget(stop_at_success=0.6, stop_window=3)
+    assert Budget(**windowed.record()) == windowed
 
 
 def test_a_window_below_one_is_refused():

@@ -109,15 +109,18 @@ def test_smoke_matrix_runs_skips_finished_runs_and_redoes_corrupted_ones(tmp_pat
 def test_a_failing_run_records_its_error_and_the_matrix_goes_on(tmp_path):
     path = _write(
         tmp_path,
-        'scenarios = ["toy-push"]\narms = ["mddpg-from-reach", "ddpg_her-scratch"]\nseeds = [0]\n'
-        '[settings]\nrepo = "/nonexistent/repository"\n'
-        "[budget]\nepochs = 1\ncycles = 1\nupdates_per_cycle = 2\ntest_episodes = 1\n",
+        'scenarios = ["mine"]\nseeds = [0]\n'
+        "[budget]\nepochs = 1\ncycles = 1\nupdates_per_cycle = 2\ntest_episodes = 1\n"
+        '[scenario.mine]\ntarget = "modbench/ToyPush-v0"\n'
+        '[[scenario.mine.arm]]\nname = "broken"\nagent = "mddpg"\n'
+        'settings = { transfer = "none", sources = { reach_object = "modbench/ToyReach-v0:nothing" } }\n'
+        '[[scenario.mine.arm]]\nname = "ddpg_her"\nagent = "ddpg_her"\n',
     )
     report = run_matrix(load_matrix(path), tmp_path / "results", workers=1)
-    assert len(report.failed) == 2  # mddpg: no such stored module; ddpg_her: no 'repo' setting
-    for key in report.failed:
-        run_dir = tmp_path / "results" / key
-        assert (run_dir / ERROR_FILE).exists() and not (run_dir / DONE_FILE).exists()
+    assert len(report.failed) == 1 and len(report.finished) == 1  # no stored module 'nothing'
+    run_dir = tmp_path / "results" / next(iter(report.failed))
+    assert (run_dir / ERROR_FILE).exists() and not (run_dir / DONE_FILE).exists()
+    assert (tmp_path / "results" / report.finished[0] / DONE_FILE).exists()
 
 
 KILL_MATRIX = """name = "kill"

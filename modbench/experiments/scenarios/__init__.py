@@ -7,6 +7,8 @@ without transfer), which the report compares it with besides DDPG+HER. A scenari
 one of the thesis' (section 5.2) says so with ``thesis = { scenario = 1 or 2, from_reach = ARM,
 from_other = ARM }``: the arms whose results the thesis' claims judge (``modbench.analysis.claims``). Files
 are parsed into frozen dataclasses and validated; errors name the file, the key and the choices.
+Scenario and arm names are plain names (they name a run's folder: ``RunSpec.key``), one per arm
+of a scenario; twins never form a cycle.
 An arm remembers the folder of the file that declares it (``Arm.base``): a file its settings name
 (``decomposition = "my.toml"``) is read from there (``modbench.experiments.matrix``).
 """
@@ -19,7 +21,7 @@ from typing import Any
 
 from modbench.core.errors import ModbenchError, UnknownNameError
 from modbench.core.registry import task_ids
-from modbench.core.validate import is_plain_name, read_toml, refuse_unknown_keys
+from modbench.core.validate import is_plain_name, read_toml, refuse_duplicates, refuse_unknown_keys
 from modbench.learn.agents import agent_names
 
 BUILTIN = Path(__file__).resolve().parent / "thesis.toml"
@@ -103,28 +105,17 @@ def parse_scenarios(tables: Any, source: str, base: Path | None = None) -> dict[
             raise ModbenchError(
                 f"{where}.target: unknown task {target!r}; choose one of: {', '.join(task_ids())}"
             )
-        arms = []
-        for i, arm in enumerate(table.get("arm", [])):
-            refuse_unknown_keys(arm, ARM_KEYS, f"{where}.arm[{i}]")
-            if arm.get("agent") not in agent_names():
-                choices = ", ".join(agent_names())
-                raise ModbenchError(
-                    f"{where}.arm[{i}].agent: unknown agent {arm.get('agent')!r}; choose one of: {choices}"
-                )
-            if not isinstance(arm.get("name"), str):
-                raise ModbenchError(f"{where}.arm[{i}].name: every arm needs a name")
-            twin = arm.get("twin")
-            if twin is not None and not isinstance(twin, str):
-                raise ModbenchError(f"{where}.arm[{i}].twin: must be the name of another arm")
-            arms.append(Arm(arm["name"], arm["agent"], dict(arm.get("settings", {})), twin, base))
-        if not arms:
-            raise ModbenchError(f"{where}: a scenario needs at least one [[arm]]")
+        description = table.get("description", "")
+        if not isinstance(description, str):
+            raise ModbenchError(f"{where}.description: must be a string, got {description!r}")
+        arms = _arms(table.get("arm", []), where, base)
         names = [a.name for a in arms]
         for i, arm in enumerate(arms):
             if arm.twin is not None and (arm.twin not in names or arm.twin == arm.name):
                 raise ModbenchError(
                     f"{where}.arm[{i}].twin: {arm.twin!r} is not another arm of the scenario; arms: {names}"
                 )
+        _refuse_twin_cycles(arms, where)
         thesis = _thesis_role(table.get("thesis"), names, f"{where}.thesis")
         reference = table.get("reference")
         if reference is not None and reference not in names:
@@ -132,10 +123,62 @@ def parse_scenarios(tables: Any, source: str, base: Path | None = None) -> dict[
                 f"{where}.reference: {reference!r} is not an arm of the scenario; arms: {names}"
             )
         compare = _pairs(table.get("compare", []), names, f"{where}.compare")
-        scenarios[name] = Scenario(
-            name, str(table.get("description", "")), target, tuple(arms), thesis, reference, compare
-        )
+        scenarios[name] = Scenario(name, description, target, tuple(arms), thesis, reference, compare)
     return scenarios
+
+
+def _arms(tables: Any, where: str, base: Path | None) -> list[Arm]:
+    """The ``[[arm]]`` tables of a scenario: each a table with a known agent, a plain name of its own
+    (it names the arm's run folders), settings that are a table and a twin that is a name."""
+    if not isinstance(tables, list):
+        raise ModbenchError(f"{where}.arm: must be a list of [[scenario.NAME.arm]] tables, got {tables!r}")
+    arms: list[Arm] = []
+    for i, arm in enumerate(tables):
+        at = f"{where}.arm[{i}]"
+        if not isinstance(arm, dict):
+            raise ModbenchError(f"{at}: must be a table (name, agent, settings, twin), got {arm!r}")
+        refuse_unknown_keys(arm, ARM_KEYS, at)
+        if arm.get("agent") not in agent_names():
+            choices = ", ".join(agent_names())
+            raise ModbenchError(f"{at}.agent: unknown agent {arm.get('agent')!r}; choose one of: {choices}")
+        name = arm.get("name")
+        if not isinstance(name, str):
+            raise ModbenchError(f"{at}.name: every arm needs a name")
+        if not is_plain_name(name):  # it names the arm's run folders: never a path
+            raise ModbenchError(
+                f"{at}.name: an arm name is a plain name (letters, digits, '_', '.', '-'; it names the "
+                f"arm's run folders), got {name!r}"
+            )
+        for j, other in enumerate(arms):
+            if other.name == name:
+                raise ModbenchError(
+                    f"{at}.name: arm[{j}] has the name {name!r} too; each arm of a scenario has its own name"
+                )
+        twin = arm.get("twin")
+        if twin is not None and not isinstance(twin, str):
+            raise ModbenchError(f"{at}.twin: must be the name of another arm")
+        settings = arm.get("settings", {})
+        if not isinstance(settings, dict):
+            raise ModbenchError(f"{at}.settings: must be a table of agent settings, got {settings!r}")
+        arms.append(Arm(name, arm["agent"], dict(settings), twin, base))
+    if not arms:
+        raise ModbenchError(f"{where}: a scenario needs at least one [[arm]]")
+    return arms
+
+
+def _refuse_twin_cycles(arms: list[Arm], where: str) -> None:
+    """An arm's twin is its untransferred counterpart: following twins must end at an arm without one."""
+    twins = {a.name: a.twin for a in arms if a.twin is not None}
+    for start in twins:
+        chain, node = [start], twins.get(start)
+        while node is not None and node not in chain:
+            chain.append(node)
+            node = twins.get(node)
+        if node is not None:
+            cycle = " -> ".join(repr(n) for n in [*chain[chain.index(node) :], node])
+            raise ModbenchError(
+                f"{where}: twin: the twins {cycle} form a cycle; a twin is an arm without transfer"
+            )
 
 
 def _pairs(value: Any, arms: list[str], where: str) -> tuple[tuple[str, str], ...]:
@@ -145,9 +188,10 @@ def _pairs(value: Any, arms: list[str], where: str) -> tuple[tuple[str, str], ..
             f'{where}: must be a list of [ARM, AGAINST] pairs, e.g. [["from-reach", "scratch"]]'
         )
     for pair in value:
-        unknown = [a for a in pair if a not in arms]
+        unknown = [a for a in pair if not isinstance(a, str) or a not in arms]
         if unknown or pair[0] == pair[1]:
             raise ModbenchError(f"{where}: {pair} must name two different arms of the scenario; arms: {arms}")
+    refuse_duplicates(value, where, "pair")
     return tuple((a, b) for a, b in value)
 
 
