@@ -35,10 +35,10 @@ from typing import Any
 from modbench.core.decompose import decomposed, located, named_file
 from modbench.core.errors import ModbenchError
 from modbench.core.files import read_regular
+from modbench.core.records import config_digest
 from modbench.core.registry import task_spec
 from modbench.core.validate import MAX_SEED, is_plain_name, read_toml, refuse_duplicates, refuse_unknown_keys
 from modbench.experiments.scenarios import Arm, Scenario, load_scenarios, parse_scenarios
-from modbench.experiments.store import config_digest
 from modbench.learn.agents import Budget, make_agent
 
 PROFILES = Path(__file__).resolve().parent / "profiles"

@@ -143,10 +143,21 @@ def run_one(
                 stack.enter_context(locked_results(parent))  # a run of a results folder: one writer
             return _run_one_locked(spec, run_dir, on_epoch, expected)
     except ModbenchError:
-        if created:  # refused before anything was written: no folder left behind
-            with contextlib.suppress(OSError):
-                run_dir.rmdir()
+        if created:  # refused before any epoch was trained: no folder left behind
+            _remove_untrained(run_dir)
         raise
+
+
+def _remove_untrained(run_dir: Path) -> None:
+    """Remove ``run_dir``, made by this command, when it holds no trained epoch and no run record:
+    only its lock and the claim of a checkpoint (``checkpoint_run``) written before a refusal."""
+    from modbench.learn.checkpoint import checkpoint_epoch
+
+    records = (DONE_FILE, ERROR_FILE, CONFIG_FILE)
+    if checkpoint_epoch(run_dir / RUN_CHECKPOINT) is None and not any(
+        (run_dir / r).exists() for r in records
+    ):
+        shutil.rmtree(run_dir, ignore_errors=True)
 
 
 def _refuse_another_configuration(run_dir: Path, what: str, recorded: Any, expected: dict[str, Any]) -> None:

@@ -16,27 +16,30 @@ import csv
 import datetime
 import errno
 import fcntl
-import hashlib
 import io
 import json
 import logging
-import math
 import os
-import re
 import shutil
 import socket
 import stat
 import sys
 import time
-from collections.abc import Iterator, Mapping
+from collections.abc import Iterator
 from pathlib import Path
-from typing import Any, TypeVar
+from typing import Any
 
 from modbench.core.errors import ModbenchError
 from modbench.core.files import atomic_write_text, read_regular_text, write_json
+from modbench.core.records import (  # what a run's files must hold; here for the store's readers
+    STOP_RULE,
+    check_curve,
+    column_problems,
+    config_digest,
+    run_problem,
+)
 
 log = logging.getLogger(__name__)
-K = TypeVar("K")  # what names a run (its folder name, its path)
 
 CONFIG_FILE = "config.json"
 PROVENANCE_FILE = "provenance.json"
@@ -130,35 +133,6 @@ def write_failed_run(run_dir: Path, config: dict[str, Any], error: str, log: str
     return True
 
 
-#: Columns every curve has (``EvalPoint.row``); rates are ``success_rate`` and ``success/`` / ``behind/``.
-CURVE_COLUMNS = ("epoch", "env_steps", "updates", "wall_s", "success_rate", "mean_return")
-
-
-def check_curve(rows: list[dict[str, Any]]) -> str | None:
-    """What is wrong with a curve read from ``curve.csv`` (None: sound): a short or long row, a
-    missing column, a value that is not a finite number, a rate outside [0, 1], epochs that do not
-    count 0, 1, 2, ... or env steps that go down."""
-    if not rows:
-        return "curve.csv has no rows"
-    missing = [c for c in CURVE_COLUMNS if c not in rows[0]]
-    if missing:
-        return f"curve.csv lacks the column(s) {missing}"
-    for i, row in enumerate(rows):
-        if None in row or any(v is None for v in row.values()):
-            return f"curve.csv row {i + 1} has a different number of fields than its header"
-        for column, value in row.items():
-            if not isinstance(value, float) or not math.isfinite(value):
-                return f"curve.csv row {i + 1}: {column} = {value!r} is not a finite number"
-            rate = column == "success_rate" or column.startswith(("success/", "behind/"))
-            if rate and not 0.0 <= value <= 1.0:
-                return f"curve.csv row {i + 1}: {column} = {value} is not a rate in [0, 1]"
-        if row["epoch"] != i:
-            return f"curve.csv row {i + 1}: epoch {row['epoch']:g}, expected {i}"
-        if i and row["env_steps"] < rows[i - 1]["env_steps"]:
-            return f"curve.csv row {i + 1}: env_steps go down"
-    return None
-
-
 def _parse_curve(run_dir: Path) -> list[dict[str, Any]]:
     rows = list(csv.DictReader(io.StringIO(read_regular_text(run_dir / CURVE_FILE), newline="")))
     parsed: list[dict[str, Any]] = []
@@ -205,112 +179,6 @@ def read_finished_run(run_dir: Path) -> tuple[dict[str, Any], list[dict[str, flo
     return config, rows
 
 
-#: A folder named like a run key (``RunSpec.key``: ``scenario.arm.seedS.<10 hex digits>``);
-#: other names (``modbench train --out`` folders) have no key to check.
-RUN_KEY = re.compile(r".+\.seed\d+\.[0-9a-f]{10}", re.DOTALL)
-_BUDGET_DEFAULTS = {"cycles": 50, "rollouts_per_cycle": 2, "workers_equivalent": 1, "stop_window": 1}
-
-
-def _budget_of(config: dict[str, Any]) -> dict[str, Any] | str:
-    """The budget numbers ``run_problem`` checks a curve against (``modbench.learn.agents.Budget``'s
-    fields, its defaults for those a config leaves out), or what is wrong with them."""
-    budget = config.get("budget")
-    if not isinstance(budget, dict):
-        return "config.json has no budget table"
-    out: dict[str, Any] = {}
-    for name, default in {"epochs": None, **_BUDGET_DEFAULTS}.items():
-        value = budget.get(name, default)
-        if type(value) is not int or value < (0 if name == "epochs" else 1):
-            return f"config.json: budget.{name} = {value!r} is not a budget's integer"
-        out[name] = value
-    level = budget.get(STOP_RULE)
-    if level is not None and (type(level) not in (int, float) or not 0.0 <= level <= 1.0):
-        return f"config.json: budget.{STOP_RULE} = {level!r} is not a rate in [0, 1]"
-    out[STOP_RULE] = level
-    return out
-
-
-def _stop_rule_met(rows: list[dict[str, Any]], level: float, window: int) -> bool:
-    """``modbench.learn.agents.Budget.stops_after`` on curve rows: the mean test success of the last
-    ``window`` evaluations after epoch 0 reached ``level``."""
-    trained = [row["success_rate"] for row in rows if row["epoch"] > 0][-window:]
-    return len(trained) == window and sum(trained) / window >= level
-
-
-def run_problem(
-    rows: list[dict[str, Any]], config: dict[str, Any], name: str | None = None, finished: bool = True
-) -> str | None:
-    """What makes a curve (sound by ``check_curve``) not the curve of the run ``config`` describes
-    (None: nothing). ``finished``: the curve of a finished run, else one so far (a checkpoint's).
-
-    - its epochs: no curve goes past its budget's epochs; a finished run ends at its budget's last
-      epoch, or before it only where its stop rule (``stop_at_success`` over ``stop_window``
-      evaluations) was met at its last epoch;
-    - its env steps: epoch ``e`` took ``e * cycles * episodes per cycle`` episodes, each at least
-      one step and, for a task registered here, at most its ``max_episode_steps``;
-    - its key: a folder ``name`` that looks like a run key (``RUN_KEY``) must be the key its
-      config's ``KEY_FIELDS`` hash to (``config_digest``).
-
-    Its module columns are checked against the other runs of its arm (``column_problems``)."""
-    budget = _budget_of(config)
-    if isinstance(budget, str):
-        return budget
-    epochs, level, window = budget["epochs"], budget[STOP_RULE], budget["stop_window"]
-    last = int(rows[-1]["epoch"])
-    if last > epochs:
-        return f"curve.csv goes on to epoch {last}, past its budget's {epochs} epochs"
-    if finished and last < epochs:
-        if level is None:
-            return f"curve.csv ends at epoch {last} of its budget's {epochs} with no stop rule: cut short"
-        if not _stop_rule_met(rows, level, window):
-            return (
-                f"curve.csv ends at epoch {last} of its budget's {epochs}, but its stop rule "
-                f"({STOP_RULE} = {level:g} over {window} evaluation(s)) was not met there: cut short"
-            )
-    episodes = budget["cycles"] * budget["rollouts_per_cycle"] * budget["workers_equivalent"]
-    longest = _episode_steps(config.get("task"))
-    for i, row in enumerate(rows):
-        least = int(row["epoch"]) * episodes
-        most = least * longest if longest is not None else math.inf
-        if not least <= row["env_steps"] <= most:
-            bound = f"[{least}, {most}]" if longest is not None else f"at least {least}"
-            return (
-                f"curve.csv row {i + 1}: env_steps = {row['env_steps']:g} at epoch {int(row['epoch'])}, "
-                f"not the {bound} its budget gives ({episodes} episodes an epoch"
-                + (f" of at most {longest} steps)" if longest is not None else ")")
-            )
-    if name is not None and RUN_KEY.fullmatch(name):
-        expected = f"{config.get('scenario')}.{config.get('arm')}.seed{config.get('seed')}."
-        expected += config_digest(config)
-        if name != expected:
-            return f"its folder is the run key {name}, but its config.json hashes to the key {expected}"
-    return None
-
-
-def _episode_steps(task: Any) -> int | None:
-    """The most steps an episode of ``task`` takes, if the task is registered in this process."""
-    from modbench.core.registry import task_spec
-
-    try:
-        return int(task_spec(str(task)).max_episode_steps)
-    except ModbenchError:
-        return None
-
-
-def column_problems(curves: Mapping[K, list[dict[str, Any]]]) -> dict[K, str]:
-    """The finished runs of one arm of one scenario (name -> curve rows) whose curve lacks a
-    ``success/<module>`` column that another of them has, with what it lacks: every run of an arm
-    evaluates the same modules, and a run without some would silently drop the arm's per-module
-    metrics. (Where every run lacks the same column, nothing here can tell.)"""
-    columns = {name: {c for c in rows[0] if c.startswith("success/")} for name, rows in curves.items()}
-    every = set().union(*columns.values())
-    return {
-        name: f"curve.csv lacks the column(s) {sorted(every - own)} that the other runs of its arm have"
-        for name, own in columns.items()
-        if every - own
-    }
-
-
 def move_aside(path: Path, results: Path) -> Path:
     """Move a corrupted run folder or checkpoint out of the way, into ``results/.corrupt/``, never
     deleting it (someone may want to look at it); returns where it went."""
@@ -325,17 +193,6 @@ def move_aside(path: Path, results: Path) -> Path:
 
 def is_finished(run_dir: Path) -> bool:
     return (run_dir / DONE_FILE).exists()
-
-
-STOP_RULE = "stop_at_success"  # the budget key of the stop rule (``modbench.learn.agents.Budget``)
-#: The fields of a run's config.json that its key hashes (``modbench.experiments.matrix.RunSpec.key``)
-KEY_FIELDS = ("scenario", "arm", "agent", "task", "seed", "budget", "settings", "files")
-
-
-def config_digest(config: dict[str, Any]) -> str:
-    """The hash part of a run key: sha256 of the config's ``KEY_FIELDS``, its first 10 hex digits."""
-    keyed = {k: config[k] for k in KEY_FIELDS if k in config}
-    return hashlib.sha256(json.dumps(keyed, sort_keys=True).encode()).hexdigest()[:10]
 
 
 def stand_in(results: Path, key: str, cap: int) -> Path | None:

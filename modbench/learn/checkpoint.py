@@ -12,7 +12,7 @@ A checkpoint also records the run it belongs to (``RUN_FILE``: its key and confi
 ``claim_checkpoint`` before the run trains and carried on by every ``save_checkpoint``), so that
 it is never resumed by another run. ``checkpoint_problem`` checks a checkpoint against the run
 about to resume it without loading its arrays: that run's key and config, counters within its
-budget, a curve that ``modbench.experiments.store.check_curve`` and ``run_problem`` accept and
+budget, a curve that ``modbench.core.records.check_curve`` and ``run_problem`` accept and
 that ends at the counters' epoch, learners present, generator states that numpy accepts, and only
 regular files (a FIFO is never opened). ``load_checkpoint`` raises ``CheckpointMismatch`` for
 whatever the run's own learners cannot take (another number of learners, networks of another
@@ -39,7 +39,7 @@ from safetensors.numpy import load_file, save_file
 
 from modbench.core.errors import ModbenchError
 from modbench.core.files import read_regular_text, write_json
-from modbench.experiments.store import check_curve, run_problem
+from modbench.core.records import check_curve, run_problem
 from modbench.learn.agents import EvalPoint
 from modbench.learn.ddpg import DDPGLearner, learner_tensors, load_learner_tensors
 

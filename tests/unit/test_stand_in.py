@@ -5,7 +5,8 @@ from __future__ import annotations
 
 from modbench.analysis.results import load_result_set
 from modbench.core.files import write_json
-from modbench.experiments.store import MATRIX_FILE, config_digest, stand_in, write_finished_run
+from modbench.core.records import config_digest
+from modbench.experiments.store import MATRIX_FILE, stand_in, write_finished_run
 
 BUDGET = {"epochs": 5, "cycles": 1, "rollouts_per_cycle": 2, "updates_per_cycle": 1, "test_episodes": 10,
           "workers_equivalent": 1, "stop_at_success": 0.6, "stop_window": 3}  # fmt: skip
