@@ -11,6 +11,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from modbench.cli.args import (
+    EXIT_USAGE,
     Parser,
     add_command,
     non_negative,
@@ -32,7 +33,7 @@ def _repository(args: argparse.Namespace) -> ModuleRepository:
 
 
 def cmd_repo_ls(args: argparse.Namespace) -> int:
-    """list the stored modules with their descriptors"""
+    """list the stored modules with their descriptors (a malformed entry: one line, exit code 2)"""
     from modbench.mddpg.repository import RepositoryError
 
     repository = _repository(args)
@@ -43,6 +44,9 @@ def cmd_repo_ls(args: argparse.Namespace) -> int:
         except RepositoryError as error:
             bad.append(str(error))
             continue
+        except OSError as error:  # an entry this user cannot read
+            bad.append(f"{error.filename or repository.root / entry_id}: {error.strerror or error}")
+            continue
         rows.append(
             (d.id, d.task, d.module, d.skill, "+".join(d.features), str(d.seed),
              str(d.extra.get("epochs_trained", "")), str(d.env_steps), f"{d.final_success:.2f}")
@@ -52,9 +56,9 @@ def cmd_repo_ls(args: argparse.Namespace) -> int:
         print_table(
             ("id", "task", "module", "skill", "features", "seed", "epochs", "env steps", "success"), rows
         )
-    for line in bad:
-        print(f"modbench: error: {line}", file=sys.stderr)
-    return 1 if bad else 0
+    for line in bad:  # a malformed entry is bad input (README, "Bad input"): one line each, exit 2
+        print(f"modbench: error: {' '.join(line.split())}", file=sys.stderr)
+    return EXIT_USAGE if bad else 0
 
 
 def cmd_repo_show(args: argparse.Namespace) -> int:

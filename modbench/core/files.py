@@ -1,7 +1,8 @@
 """Files written atomically (a temporary name in the same folder, then a rename: a reader never
 sees half a file, and an interrupted write leaves the previous version), files read only when
 they are regular files (``read_regular``: a FIFO, a device or a folder is refused, never opened
-to wait on), and JSON read back."""
+to wait on), and JSON read back. A write that finds the disk full raises ``ModbenchError``
+naming the file (``disk_full``)."""
 
 from __future__ import annotations
 
@@ -13,20 +14,45 @@ import tempfile
 from pathlib import Path
 from typing import Any
 
+from modbench.core.errors import ModbenchError
 
-def atomic_write_text(path: Path, text: str) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+
+def disk_full(path: Path | str) -> ModbenchError:
+    """The one-line error of a write to ``path`` that found the disk full (ENOSPC or EDQUOT)."""
+    return ModbenchError(f"cannot write {path}: no space left on device")
+
+
+def _is_disk_full(error: OSError) -> bool:
+    return error.errno in (errno.ENOSPC, errno.EDQUOT)
+
+
+def atomic_write_bytes(path: Path, data: bytes) -> None:
+    """Write ``data`` to ``path`` atomically; a full disk is ``ModbenchError`` naming ``path``
+    ("cannot write PATH: no space left on device"), and leaves the previous version."""
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    except OSError as error:
+        if _is_disk_full(error):
+            raise disk_full(path) from None
+        raise
     try:
         os.fchmod(fd, 0o644)  # mkstemp makes files private; results are meant to be shared
-        with os.fdopen(fd, "w", encoding="utf-8") as handle:
-            handle.write(text)
+        with os.fdopen(fd, "wb") as handle:
+            handle.write(data)
             handle.flush()
             os.fsync(handle.fileno())
         os.replace(tmp, path)
-    except BaseException:
+    except BaseException as error:
         Path(tmp).unlink(missing_ok=True)
+        if isinstance(error, OSError) and _is_disk_full(error):
+            raise disk_full(path) from None
         raise
+
+
+def atomic_write_text(path: Path, text: str) -> None:
+    """Write ``text`` (UTF-8) to ``path`` atomically (``atomic_write_bytes``)."""
+    atomic_write_bytes(path, text.encode("utf-8"))
 
 
 def write_json(path: Path, data: Any) -> None:

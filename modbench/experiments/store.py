@@ -386,9 +386,19 @@ def _acquire(folder: Path, path: Path) -> int:
                 "host": socket.gethostname(),
                 "since": datetime.datetime.now().astimezone().isoformat(timespec="seconds"),
             }
-            os.ftruncate(fd, 0)
-            os.pwrite(fd, (json.dumps(record) + "\n").encode("utf-8"), 0)
-            os.fsync(fd)
+            try:
+                os.ftruncate(fd, 0)
+                os.pwrite(fd, (json.dumps(record) + "\n").encode("utf-8"), 0)
+                os.fsync(fd)
+            except OSError as error:  # a full disk: leave no empty lock file behind
+                if _same_file(fd, path):  # ours (locked, or nobody's): nobody else reads it meanwhile
+                    with contextlib.suppress(OSError):
+                        path.unlink()
+                if error.errno in (errno.ENOSPC, errno.EDQUOT):
+                    raise ModbenchError(
+                        f"cannot lock {folder}: no space left on device to write {path.name}"
+                    ) from None
+                raise
             return fd
         except BaseException:
             with contextlib.suppress(OSError):

@@ -3,7 +3,8 @@
 ``policy.safetensors`` holds, for each learner ``i`` of the run, its actor (``{i}.actor.*``) and
 its observation and goal normalizer statistics (``{i}.obs_norm.*``, ``{i}.goal_norm.*``); its
 metadata say which task and decomposition it acts on, the DDPG settings its actors were built
-with, and how a learner observes the task (``OBSERVERS``):
+with, the key of the run it belongs to (``run``; files written before it was kept have none), and
+how a learner observes the task (``OBSERVERS``):
 
 - ``task``: one policy on the task's whole observation (``ddpg_her``);
 - ``modules``: one policy per module on that module's view, the active module acting (M-DDPG);
@@ -32,8 +33,10 @@ from safetensors.numpy import save_file
 
 from modbench.core.errors import ModbenchError
 from modbench.core.features import ACTION_DIM, CANONICAL_LAYOUT, embed_canonical
+from modbench.core.files import read_regular_text
 from modbench.core.modules import Composer
 from modbench.core.spec import TaskSpec
+from modbench.learn.checkpoint import RUN_FILE
 from modbench.learn.ddpg import DDPGConfig, Policy
 
 FORMAT = "modbench-policy/1"
@@ -73,8 +76,25 @@ def savable(policies: list[Policy]) -> bool:
     return True
 
 
-def save_policy(path: Path, spec: TaskSpec, observe: str, policies: list[Policy]) -> None:
-    """Write ``policies`` (the run's learners' acting parts, in learner order) to ``path``, atomically."""
+def checkpoint_run_key(folder: Path) -> str | None:
+    """The key of the run whose checkpoint folder ``folder`` is, as its ``run.json``
+    (``modbench.learn.checkpoint.RUN_FILE``) records it; None where it records none."""
+    try:
+        run = json.loads(read_regular_text(folder / RUN_FILE))
+    except (OSError, ValueError, RecursionError):
+        return None
+    key = run.get("key") if isinstance(run, dict) else None
+    return key if isinstance(key, str) and key else None
+
+
+def save_policy(
+    path: Path, spec: TaskSpec, observe: str, policies: list[Policy], run: str | None = None
+) -> None:
+    """Write ``policies`` (the run's learners' acting parts, in learner order) to ``path``, atomically.
+
+    ``run``, the key of the run they belong to (by default the one the checkpoint folder holding
+    ``path`` records), goes into the metadata (``run``), so that a policy file copied into another
+    run's folder is recognised as another run's (the report's filmstrips refuse it)."""
     if observe not in OBSERVERS:
         raise ValueError(f"unknown observer {observe!r}")
     config = dataclasses.asdict(policies[0].config)
@@ -82,6 +102,9 @@ def save_policy(path: Path, spec: TaskSpec, observe: str, policies: list[Policy]
         "format": FORMAT, "task": spec.id, "decomposition": spec.decomposition, "observe": observe,
         "config": json.dumps(config), "policies": str(len(policies)),
     }  # fmt: skip
+    run = run if run is not None else checkpoint_run_key(path.parent)
+    if run is not None:
+        metadata["run"] = run
     partial = path.with_name(f".{path.name}.partial")
     save_file(policy_tensors(policies), str(partial), metadata=metadata)
     partial.replace(path)
@@ -95,6 +118,7 @@ class SavedPolicy:
     decomposition: str  # the name of the task's decomposition the modules come from
     observe: str  # one of OBSERVERS
     policies: tuple[Policy, ...]  # one per learner: the whole task's, or one per module in graph order
+    run: str | None = None  # the key of the run it belongs to; None in files written before it was kept
 
 
 def load_policy(path: Path, spec: TaskSpec) -> SavedPolicy:
@@ -145,7 +169,8 @@ def load_policy(path: Path, spec: TaskSpec) -> SavedPolicy:
         for name, norm in (("obs_norm", policy.obs_norm), ("goal_norm", policy.goal_norm)):
             norm.load_state({k: tensors[f"{i}.{name}.{k}"] for k in ("sum", "sumsq", "count")})
         policies.append(policy)
-    return SavedPolicy(spec.id, spec.decomposition, observe, tuple(policies))
+    run = metadata.get("run") or None
+    return SavedPolicy(spec.id, spec.decomposition, observe, tuple(policies), run)
 
 
 class PolicyController:

@@ -187,11 +187,15 @@ class ModuleRepository:
 
     def remove(self, entry_id: str) -> None:
         """Delete one entry: only a real folder directly inside the repository (never a symlink's
-        target) that holds nothing but an entry's files."""
+        target) that holds an entry's descriptor and nothing but an entry's files."""
         entry = self._entry(entry_id)
         if entry.is_symlink():
             raise RepositoryError(f"{entry}: a symbolic link, not a module entry; remove the link yourself")
         if not entry.is_dir() or entry.resolve().parent != self.root.resolve():
             raise RepositoryError(f"no module {entry_id!r} in repository {self.root}")
         self._check_files(entry)
+        if not (entry / DESCRIPTOR).is_file():  # an empty or half-made folder is not an entry
+            raise RepositoryError(
+                f"{entry}: not a module entry (no {DESCRIPTOR}); remove that folder yourself"
+            )
         shutil.rmtree(entry)

@@ -8,7 +8,9 @@ run's (``training.eval_seed``), with the task's offscreen renderer, and keeps ev
 Rendering runs in a child process (``python -m modbench.reporting.filmstrip``), so that a GL driver that
 fails or crashes costs the filmstrips and not the report: first with ``MUJOCO_GL=egl``, then
 ``osmesa`` for what egl could not render. A run without a kept policy, or a task without an
-``rgb_array`` renderer, gets a note saying so instead of frames.
+``rgb_array`` renderer, gets a note saying so instead of frames; so does a policy that records
+another run than the folder's (``policy_run_problem``: a file copied from another arm). A policy
+kept before policies recorded their run is rendered, and its note says it was not checked.
 """
 
 from __future__ import annotations
@@ -26,6 +28,7 @@ from typing import Any
 import numpy as np
 
 from modbench.core.files import read_json
+from modbench.core.records import config_digest
 from modbench.experiments.store import CONFIG_FILE, POLICY_FILE
 
 FRAME_EVERY = 10  # at least; longer episodes keep every n-th step so that a strip has at most MAX_FRAMES
@@ -147,6 +150,27 @@ class _Unrenderable(Exception):
     """No GL backend would help: the run or its task cannot give frames."""
 
 
+def run_key(config: dict[str, Any]) -> str:
+    """The key of the run whose ``config.json`` is ``config`` (``RunSpec.key``)."""
+    return f"{config.get('scenario')}.{config.get('arm')}.seed{config.get('seed')}.{config_digest(config)}"
+
+
+def policy_run_problem(run_dir: Path, config: dict[str, Any], recorded: str | None) -> str:
+    """Check that the kept policy, which records the run ``recorded``, is the run's of ``run_dir``
+    (``config``, its ``config.json``): ``_Unrenderable`` saying so if it is another run's; what the
+    note adds ("" when checked; a remark for a policy kept before policies recorded their run,
+    rendered unchecked so that older runs still have a filmstrip)."""
+    if recorded is None:
+        return " (its policy file predates run records: not checked to be this run's)"
+    expected = run_key(config)
+    if recorded != expected:
+        raise _Unrenderable(
+            f"{run_dir / POLICY_FILE} is the policy of run {recorded}, not of this run ({expected}): "
+            "a file copied from another run is not shown as this run's"
+        )
+    return ""
+
+
 def _replay(run_dir: Path, envs: dict[str, Any]) -> dict[str, Any]:
     from modbench.core.decompose import DEFAULT, decomposed
     from modbench.core.episodes import run_episode
@@ -165,6 +189,7 @@ def _replay(run_dir: Path, envs: dict[str, Any]) -> dict[str, Any]:
         saved = load_policy(run_dir / POLICY_FILE, spec)
     except PolicyFileError as error:
         raise _Unrenderable(str(error)) from None
+    unchecked = policy_run_problem(run_dir, config, saved.run)
     if task not in envs:
         probe = make_task(task)
         modes = probe.metadata.get("render_modes", [])
@@ -178,7 +203,7 @@ def _replay(run_dir: Path, envs: dict[str, Any]) -> dict[str, Any]:
     outcome = "the task succeeded" if episode.success else "the task did not succeed"
     note = (
         f"seed {seed}, the first test episode of the run's evaluation seed, every {recorder.stride}th "
-        f"step of {len(episode)}: {outcome}"
+        f"step of {len(episode)}: {outcome}{unchecked}"
     )
     return {"image": _strip(recorder.frames), "note": note}
 

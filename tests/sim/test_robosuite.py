@@ -155,3 +155,30 @@ def test_pick_and_place_air_goal_implies_robosuites_lift_success():
     _place(simulator, simulator.cube, rest)
     *_, info = env.step(np.zeros(4, dtype=np.float32))
     assert info["is_success"] == 0.0 and not simulator._check_success()
+
+
+@pytest.mark.parametrize("task", ["RobosuitePush-v0", "RobosuitePickAndPlace-v0", "RobosuiteStack-v0"])
+def test_the_achieved_goal_is_the_cubes_position_not_the_grippers(task):
+    """The object tasks' ``achieved_goal`` is the cube's position (cube A's in Stack) as the
+    simulator holds it, in the canonical frame (a translation of robosuite's world axes), after
+    random actions that take the gripper up and away from it."""
+    from modbench.tasks.robosuite_tasks import FRAME
+
+    env = make_task(f"modbench/{task}")
+    simulator = env.unwrapped._env
+    cube = simulator.cubeA_body_id if task == "RobosuiteStack-v0" else simulator.cube_body_id
+    grip = simulator.robots[0].eef_site_id["right"]
+    env.reset(seed=1)
+    rng = np.random.default_rng(0)
+    for _ in range(8):
+        action = rng.uniform(-1, 1, size=4).astype(np.float32)
+        action[2] = 1.0  # up: away from the cube on the table
+        obs, *_ = env.step(action)
+    cube_pos = FRAME.position(simulator.sim.data.body_xpos[cube])
+    grip_pos = FRAME.position(simulator.sim.data.site_xpos[grip])
+    assert np.linalg.norm(cube_pos - grip_pos) > 0.1  # the gripper is away from the cube
+    np.testing.assert_allclose(obs["achieved_goal"], cube_pos, atol=1e-9)
+    # frame-free: the goal's offset from the gripper feature is the simulator's cube-to-gripper one
+    ee = env.unwrapped.layout.get(obs["observation"], "ee_pos")
+    raw = simulator.sim.data.body_xpos[cube] - simulator.sim.data.site_xpos[grip]
+    np.testing.assert_allclose(obs["achieved_goal"] - ee, raw, atol=1e-9)

@@ -173,3 +173,46 @@ def test_filmstrips_replay_the_kept_policy_and_say_why_where_they_cannot(tmp_pat
     assert strips[without].image is None and "no kept policy" in strips[without].note
     assert strips[broken].image is None and "not a readable policy file" in strips[broken].note
     assert json.loads((good / "config.json").read_text())["agent"] == "mddpg"
+
+
+def _pixels(strip):
+    from PIL import Image
+
+    return np.asarray(Image.open(io.BytesIO(base64.b64decode(strip.image.split(",", 1)[1]))).convert("RGB"))
+
+
+def test_a_filmstrip_shows_the_runs_trained_policy_not_an_untrained_one(tmp_path):
+    """The report's filmstrip of a run replays its kept ``policy.safetensors`` (README: the
+    report's filmstrips): it is, pixel for pixel, the first test episode of the run's evaluation
+    seed acted by that policy, and it differs from the filmstrip of an untrained policy of the
+    same task, seed and shapes (each strip rendered by its own child process)."""
+    import shutil
+
+    import torch
+
+    from modbench.learn.ddpg import Policy
+    from modbench.learn.policies import save_policy
+    from modbench.reporting.filmstrip import _FrameRecorder, _strip
+
+    spec = task_spec(TASK)
+    trained = _run_folder(tmp_path, "trained")
+    kept = load_policy(trained / POLICY_FILE, spec)
+    untrained = tmp_path / "untrained"
+    shutil.copytree(trained, untrained)
+    torch.manual_seed(0)
+    fresh = [Policy(p.obs_dim, p.goal_dim, p.action_dim, p.config, "cpu") for p in kept.policies]
+    save_policy(untrained / POLICY_FILE, spec, kept.observe, fresh)
+    (trained_strip,) = filmstrips([trained]).values()
+    (untrained_strip,) = filmstrips([untrained]).values()
+    assert trained_strip.image and untrained_strip.image, (trained_strip.note, untrained_strip.note)
+    a, b = _pixels(trained_strip), _pixels(untrained_strip)
+    assert a.shape == b.shape and not np.array_equal(a, b)
+    # the trained strip is the kept policy's episode, replayed here
+    env = make_task(TASK, render_mode="rgb_array")
+    try:
+        recorder = _FrameRecorder(env, frame_stride(spec.max_episode_steps))
+        composer = Composer(spec)
+        run_episode(recorder, composer, PolicyController(kept, composer), None, seed=eval_seed(0))
+    finally:
+        env.close()
+    np.testing.assert_array_equal(a, _pixels(type(trained_strip)(_strip(recorder.frames), "")))

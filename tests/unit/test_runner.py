@@ -321,3 +321,60 @@ def test_an_unwritable_results_folder_is_one_line_and_exit_2(tmp_path):
     )  # fmt: skip
     assert result.returncode == 2 and "Traceback" not in result.stderr
     assert len(result.stderr.strip().splitlines()) == 1 and str(blocked) in result.stderr
+
+
+@pytest.mark.slow
+def test_a_matrix_run_on_the_ray_backend_is_given_the_settings_the_local_backend_gives(
+    tmp_path, monkeypatch, ray_alone
+):
+    """``run_matrix`` end to end on both backends, with settings as the matrix writes them (a
+    decomposition file found beside the matrix, from another folder: ``RunSpec.run_settings``, not
+    the settings as written): the same resolved settings in config.json, the same curve and the
+    same final policy (README: "Matrices, the results store and resume")."""
+    from pathlib import Path
+
+    from safetensors import safe_open
+
+    from modbench.experiments.store import CONFIG_FILE, CURVE_FILE, POLICY_FILE
+
+    study = tmp_path / "study"
+    study.mkdir()
+    (study / "d.toml").write_text((Path(__file__).parent / "data" / "near.toml").read_text(encoding="utf-8"))
+    (study / "m.toml").write_text(
+        'name = "backends"\nseeds = [1]\n'
+        "[budget]\nepochs = 2\ncycles = 1\nupdates_per_cycle = 3\ntest_episodes = 2\n"
+        "[settings]\nhidden = [24, 24]\nbatch_size = 24\n"
+        '[scenario.toy-own]\ndescription = "ToyPush in a decomposition of one\'s own"\n'
+        'target = "modbench/ToyPush-v0"\n'
+        '[[scenario.toy-own.arm]]\nname = "mddpg-scratch"\nagent = "mddpg"\n'
+        'settings = { transfer = "none", decomposition = "d.toml:near" }\n'
+    )
+    elsewhere = tmp_path / "elsewhere"  # no d.toml here: the run must be given the path found
+    elsewhere.mkdir()
+    monkeypatch.chdir(elsewhere)
+    matrix = load_matrix(str(study / "m.toml"))
+    (spec,) = matrix.runs()
+    local = run_matrix(matrix, elsewhere / "local", 1, backend="local")
+    remote = run_matrix(matrix, elsewhere / "ray", 1, backend="ray")
+    assert (local.failed, remote.failed) == ({}, {})
+    assert local.finished == remote.finished == [spec.key]
+
+    def finished(results):
+        run = results / spec.key
+        config = json.loads((run / CONFIG_FILE).read_text())
+        curve = [line.split(",") for line in (run / CURVE_FILE).read_text().splitlines()]
+        wall = curve[0].index("wall_s")
+        with safe_open(str(run / POLICY_FILE), framework="numpy") as handle:
+            policy = handle.metadata(), {k: handle.get_tensor(k).tolist() for k in handle.keys()}  # noqa: SIM118
+        return config, [row[:wall] + row[wall + 1 :] for row in curve], policy
+
+    (local_config, local_curve, local_policy), (ray_config, ray_curve, ray_policy) = map(
+        finished, (elsewhere / "local", elsewhere / "ray")
+    )
+    resolved = local_config["resolved_settings"]
+    assert resolved["decomposition"] == f"{study / 'd.toml'}:near"  # what the run was given
+    assert (resolved["hidden"], resolved["batch_size"]) == ([24, 24], 24)
+    assert ray_config["resolved_settings"] == resolved  # no setting changed or dropped on the Ray path
+    assert ray_config == local_config
+    assert ray_curve == local_curve and len(ray_curve) == 1 + 3
+    assert ray_policy == local_policy
