@@ -1,10 +1,9 @@
 """Fetch adapters: every check passes, third-party clients train on them unchanged."""
 
-import warnings
-
 import gymnasium
 import numpy as np
 import pytest
+from sb3_check import assert_sb3_checks_pass
 
 from modbench.core.checks import check_task
 from modbench.core.registry import make_task, task_ids, task_spec
@@ -39,19 +38,7 @@ def test_adapter_observations_equal_the_raw_env(task):
 
 @pytest.mark.parametrize("task", FETCH)
 def test_sb3_check_env_passes(task):
-    from stable_baselines3.common.env_checker import check_env
-
-    # SB3 checks compute_reward on the object it is given; Gymnasium 1.x wrappers do not forward it,
-    # so, as for the raw gymnasium-robotics envs, the check runs on the unwrapped env.
-    env = make_task(task).unwrapped
-    with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always")
-        check_env(env, warn=True)  # raises on what SB3 cannot use, warns on what it would mishandle
-    assert [str(w.message) for w in caught if issubclass(w.category, UserWarning)] == []
-    # what SB3's HER replay buffer reads: the goal dict, and the canonical action in [-1, 1]
-    assert set(env.observation_space.spaces) == {"observation", "achieved_goal", "desired_goal"}
-    action = env.action_space
-    assert action.shape == (4,) and (action.low == -1).all() and (action.high == 1).all()
+    assert_sb3_checks_pass(task)
 
 
 @pytest.mark.slow

@@ -1,10 +1,9 @@
 """robosuite adapters (Panda, OSC_POSITION): every check passes, HER clients train on them."""
 
-import warnings
-
 import numpy as np
 import pytest
 import robosuite  # noqa: F401  (a missing install fails these tests; it does not skip them)
+from sb3_check import assert_sb3_checks_pass
 
 from modbench.core.checks import check_task
 from modbench.core.registry import make_task, task_ids, task_spec
@@ -63,17 +62,7 @@ def test_goals_drive_the_reward_not_robosuite():
 
 @pytest.mark.parametrize("task", ROBOSUITE)
 def test_sb3_check_env_passes(task):
-    from stable_baselines3.common.env_checker import check_env
-
-    env = make_task(task).unwrapped
-    with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always")
-        check_env(env, warn=True)  # raises on what SB3 cannot use, warns on what it would mishandle
-    assert [str(w.message) for w in caught if issubclass(w.category, UserWarning)] == []
-    # what SB3's HER replay buffer reads: the goal dict, and the canonical action in [-1, 1]
-    assert set(env.observation_space.spaces) == {"observation", "achieved_goal", "desired_goal"}
-    action = env.action_space
-    assert action.shape == (4,) and (action.low == -1).all() and (action.high == 1).all()
+    assert_sb3_checks_pass(task)
 
 
 @pytest.mark.slow
