@@ -30,6 +30,7 @@ import numpy as np
 from modbench.analysis import metrics
 from modbench.core.errors import ModbenchError
 from modbench.core.files import read_json
+from modbench.core.records import STOP_RULE, stopped_early
 from modbench.core.spec import TaskSpec
 from modbench.core.validate import is_plain_name
 from modbench.experiments.scenarios import THESIS_KEYS, ThesisRole
@@ -51,7 +52,6 @@ TASK = "task"  # the quantity "test success of the whole task"; other quantities
 ASYMPTOTE_LAST = 3  # evaluations averaged for the asymptotic performance
 JUMPSTART_FIRST = 1  # evaluations averaged for the jumpstart (epoch 0: before any training)
 PUSH_SKILLS = ("push", "slide")  # manipulation skills whose approach side matters (``behind/<module>``)
-STOP_RULE = "stop_at_success"  # the budget key of the stop rule (modbench.learn.agents.Budget)
 COMPARISONS = ("jumpstart", "transfer_ratio", "forward_transfer", "ttt_reduction")  # arm against arm
 TWIN_SUFFIX = "_vs_twin"  # comparisons with the arm's untransferred twin: jumpstart_vs_twin, ...
 PAIR_SUFFIX = "_vs:"  # comparisons of a declared pair: jumpstart_vs:scratch, ...
@@ -378,13 +378,6 @@ class _FinishedRun:
     decomposition: str = ""  # as its run_info records it ("": not recorded)
 
 
-def _stopped_early(run: _FinishedRun) -> bool:
-    """Whether the budget's stop rule ended the run before the budget's last epoch."""
-    budget = run.config.get("budget") or {}
-    epochs = budget.get("epochs")
-    return budget.get(STOP_RULE) is not None and isinstance(epochs, int) and run.rows[-1]["epoch"] < epochs
-
-
 def _grid(rows: list[dict[str, float]], n: int) -> tuple[np.ndarray, np.ndarray]:
     """Epochs and env steps of ``n`` evaluations: those of ``rows``, continued one epoch at a time at
     the last epoch's env steps when ``rows`` is shorter (every epoch has the same episodes)."""
@@ -398,7 +391,7 @@ def _grid(rows: list[dict[str, float]], n: int) -> tuple[np.ndarray, np.ndarray]
 
 
 def _arm_curves(scenario: str, arm: str, found: list[_FinishedRun], notes: list[str]) -> ArmCurves:
-    stopped = np.array([_stopped_early(run) for run in found], dtype=bool)
+    stopped = np.array([stopped_early(run.config, run.rows) for run in found], dtype=bool)
     full = sorted({len(run.rows) for run, s in zip(found, stopped, strict=True) if not s})
     if full:
         n = full[0]

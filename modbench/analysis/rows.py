@@ -8,7 +8,7 @@ regression gate both read these.
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from dataclasses import asdict, dataclass
 from typing import Any
 
@@ -173,12 +173,18 @@ def decomposition_label(arm: ArmCurves) -> str:
     return " ".join(part for part in (arm.decomposition, arm.modules_digest) if part) or "unknown"
 
 
+def window_span(windows: Iterable[int]) -> str:
+    """How many own evaluations some asymptotes average: "3", or "1-3" where they differ
+    (``ASYMPTOTE_LAST`` when there are none)."""
+    counts = sorted({int(k) for k in windows}) or [ASYMPTOTE_LAST]
+    return f"{counts[0]}" if len(counts) == 1 else f"{counts[0]}-{counts[-1]}"
+
+
 def last_label(*arms: ArmCurves) -> str:
     """How many own evaluations the arms' asymptotes average, for a label: "last 3 evaluations",
     or, where a run has fewer, "last 2 evaluations" / "last 1-3 evaluations"."""
-    windows = sorted({int(k) for arm in arms for k in arm.own_window()}) or [ASYMPTOTE_LAST]
-    shown = f"{windows[0]}" if len(windows) == 1 else f"{windows[0]}-{windows[-1]}"
-    return f"last {shown} evaluation{'s' if windows[-1] > 1 else ''}"
+    span = window_span(k for arm in arms for k in arm.own_window())
+    return f"last {span} evaluation{'' if span == '1' else 's'}"
 
 
 def own_auc(arm: ArmCurves, quantity: str, points: int) -> np.ndarray:

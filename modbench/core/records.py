@@ -24,6 +24,14 @@ STOP_RULE = "stop_at_success"  # the budget key of the stop rule (``modbench.lea
 KEY_FIELDS = ("scenario", "arm", "agent", "task", "seed", "budget", "settings", "files")
 
 
+def stopped_early(config: dict[str, Any], rows: list[dict[str, Any]]) -> bool:
+    """Whether the budget's stop rule ended the run of ``config`` before its budget's last epoch
+    (``rows``: its curve)."""
+    budget = config.get("budget") or {}
+    epochs = budget.get("epochs")
+    return budget.get(STOP_RULE) is not None and isinstance(epochs, int) and rows[-1]["epoch"] < epochs
+
+
 def config_digest(config: dict[str, Any]) -> str:
     """The hash part of a run key: sha256 of the config's ``KEY_FIELDS``, its first 10 hex digits."""
     keyed = {k: config[k] for k in KEY_FIELDS if k in config}

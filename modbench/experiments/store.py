@@ -32,11 +32,11 @@ from typing import Any
 from modbench.core.errors import ModbenchError
 from modbench.core.files import atomic_write_text, read_regular_text, write_json
 from modbench.core.records import (  # what a run's files must hold; here for the store's readers
-    STOP_RULE,
     check_curve,
     column_problems,
     config_digest,
     run_problem,
+    stopped_early,
 )
 
 log = logging.getLogger(__name__)
@@ -210,11 +210,12 @@ def stand_in(results: Path, key: str, cap: int) -> Path | None:
             config, rows = read_finished_run(candidate)
         except CorruptRunError:
             continue
-        budget, last = config["budget"], rows[-1]["epoch"]
-        own_cap = budget.get("epochs")
-        stopped = budget.get(STOP_RULE) is not None and isinstance(own_cap, int) and last < own_cap
-        raised = {**config, "budget": {**budget, "epochs": cap}}
-        if stopped and own_cap < cap and prefix + config_digest(raised) == key:
+        raised = {**config, "budget": {**config["budget"], "epochs": cap}}
+        if (
+            stopped_early(config, rows)
+            and config["budget"]["epochs"] < cap
+            and prefix + config_digest(raised) == key
+        ):
             return candidate
     return None
 

@@ -11,7 +11,7 @@ from typing import Any
 from modbench.analysis import metrics
 from modbench.analysis.claims import Claim
 from modbench.analysis.floor import FLOORS_FILE, Floor
-from modbench.analysis.results import ASYMPTOTE_LAST, TASK, TWIN_SUFFIX, ArmCurves, ResultSet, ScenarioInfo
+from modbench.analysis.results import TASK, TWIN_SUFFIX, ArmCurves, ResultSet, ScenarioInfo
 from modbench.analysis.rows import (
     MAX_INTERIMS,
     SEEDS_PER_INTERIM,
@@ -23,6 +23,7 @@ from modbench.analysis.rows import (
     handover_rows,
     pair_suffix,
     unmatched_modules,
+    window_span,
 )
 from modbench.analysis.stats import NO_INTERVAL
 
@@ -145,8 +146,7 @@ def metric_tables(results: ResultSet, rows: list[MetricRow], scenario: ScenarioI
 
 def run_columns(runs: list[RunRow]) -> tuple[str, ...]:
     """The run table's header; its success column says how many own evaluations it averages."""
-    windows = sorted({len(r.last_evaluations) for r in runs}) or [ASYMPTOTE_LAST]
-    k = f"{windows[0]}" if len(windows) == 1 else f"{windows[0]}-{windows[-1]}"
+    k = window_span(len(r.last_evaluations) for r in runs)
     return (
         "Arm", "Seed", f"Task success, mean of its own last {k} evaluations", "Those evaluations",
         f"Epochs to {_AT} (mean of {metrics.TTT_WINDOW} evals)", "Epochs run", "Target-task env steps",
