@@ -44,6 +44,7 @@ from modbench.experiments.store import (
     CorruptRunError,
     column_problems,
     finished_curve,
+    is_results_folder,
     stand_in,
 )
 
@@ -172,6 +173,7 @@ class ResultSet:
     configs: list[dict[str, Any]]
     provenance: list[dict[str, Any]]
     notes: list[str] = field(default_factory=list)
+    replays: tuple[Path, ...] = ()  # results folders whose runs these replay (``modbench.analysis.replay``)
 
     def arm(self, scenario: str, arm: str) -> ArmCurves | None:
         return self.arms.get((scenario, arm))
@@ -259,14 +261,20 @@ def load_result_set(root: Path) -> ResultSet:
         ]  # fmt: skip
         name, description = manifest.get("name", root.name), manifest.get("description", "")
         budget, seeds = manifest.get("budget", {}), tuple(manifest.get("seeds", ()))
+        replays: tuple[Path, ...] = tuple(Path(folder) for folder in manifest.get("replays", []))
+        for folder in replays:
+            if not is_results_folder(folder):
+                notes.append(f"{folder}, whose runs these replay, is not a results folder any more")
     else:
         scenarios = _scenarios_from(arms)
         name, description = root.name, ""
         budget = configs[0]["budget"] if configs else {}
         seeds = tuple(sorted({s for a in arms.values() for s in a.seeds}))
+        replays = ()
     return ResultSet(
-        root, name, description, budget, seeds, scenarios, arms, missing, configs, provenance, notes
-    )
+        root, name, description, budget, seeds, scenarios, arms, missing, configs, provenance, notes,
+        tuple(f for f in replays if is_results_folder(f)),
+    )  # fmt: skip
 
 
 def _cap_of(manifest: dict[str, Any], arm: str) -> int | None:
@@ -315,6 +323,9 @@ def _manifest_problem(manifest: Any) -> str | None:
             return f"runs[{i}].seed must be an integer"
         if not is_plain_name(run["key"]):  # a run key names a folder of the results, never a path
             return f"runs[{i}].key {run['key']!r} is not a run key"
+    replays = manifest.get("replays", [])
+    if not isinstance(replays, list) or not all(isinstance(f, str) and f for f in replays):
+        return "replays must be a list of folder paths"
     scenarios = manifest.get("scenarios", [])
     if not isinstance(scenarios, list):
         return "scenarios must be a list"

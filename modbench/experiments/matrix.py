@@ -6,8 +6,11 @@ A matrix file (see ``modbench/experiments/profiles/*.toml``) has the keys ``name
 ``[arm_budget.ARM]`` table per arm whose budget differs (its fields replace the matrix budget's for
 that arm: a cap of 100 epochs for DDPG+HER where the M-DDPG arms stop at 60, say), an optional
 ``[arm_seeds]`` table (``ARM = [seeds]``: the seeds of an arm whose seeds differ from ``seeds``) and
-an optional ``[settings]`` table merged into every arm's settings. Everything is validated on load: an
-unknown key, scenario, arm or a bad value is refused with the file, the key and the choices.
+an optional ``[settings]`` table merged into every arm's settings, and an optional ``replays`` list:
+results folders (relative to the matrix file) whose finished runs this matrix's runs replay, which
+the report then compares row by row (``modbench.analysis.replay``). Everything is validated on
+load: an unknown key, scenario, arm or a bad value is refused with the file, the key and the
+choices.
 
 A run's identity (``RunSpec.key``) is its scenario, arm, seed and a hash of its resolved config:
 agent, task, budget, the settings as written and, where a setting names a file
@@ -39,12 +42,13 @@ from modbench.core.records import config_digest
 from modbench.core.registry import task_spec
 from modbench.core.validate import MAX_SEED, is_plain_name, read_toml, refuse_duplicates, refuse_unknown_keys
 from modbench.experiments.scenarios import Arm, Scenario, load_scenarios, parse_scenarios
+from modbench.experiments.store import MATRIX_FILE, is_results_folder
 from modbench.learn.agents import Budget, make_agent
 
 PROFILES = Path(__file__).resolve().parent / "profiles"
 MATRIX_KEYS = {
     "name", "description", "scenarios", "scenario", "scenario_files", "arms", "seeds", "budget", "arm_budget",
-    "settings", "arm_seeds",
+    "settings", "arm_seeds", "replays",
 }  # fmt: skip
 BUDGET_KEYS = {f.name for f in dataclasses.fields(Budget)}
 #: Agent settings whose value may name a file, which a run's key then covers by its content. No
@@ -128,6 +132,8 @@ class Matrix:
     #: (scenario, arm) -> the files its settings name (``check_file_setting``); absent: none
     files: dict[tuple[str, str], ArmFiles] = field(default_factory=dict, hash=False)
     arm_seeds: dict[str, tuple[int, ...]] = field(default_factory=dict, hash=False)  # arm -> its own seeds
+    #: results folders (absolute paths) whose runs this matrix replays: the report compares them
+    replays: tuple[str, ...] = ()
 
     def budget_of(self, arm: str) -> Budget:
         return self.arm_budgets.get(arm, self.budget)
@@ -174,6 +180,7 @@ class Matrix:
             **({"arm_budget": {a: b.record() for a, b in self.arm_budgets.items()}} if self.arm_budgets
                else {}),
             **({"arm_seeds": {a: list(s) for a, s in self.arm_seeds.items()}} if self.arm_seeds else {}),
+            **({"replays": list(self.replays)} if self.replays else {}),
             "scenarios": [self._scenario_record(s) for s in self.scenarios],
             "runs": [{"key": r.key, "scenario": r.scenario, "arm": r.arm, "seed": r.seed}
                      for r in self.runs()],
@@ -412,10 +419,29 @@ def matrix_from_table(data: dict[str, Any], where: str, base: Path | None = None
                 files[(scenario.name, arm.name)] = found
             if arms is None or arm.name in arms:  # the arms the matrix runs: made with these settings
                 _check_settings(arm, settings, found, f"{where}: scenario {scenario.name}, arm {arm.name}")
+    replays = _replays(data.get("replays", []), f"{where}: replays", base)
     return Matrix(
         name, description, scenarios, tuple(seeds), budget, arms, settings, arm_budgets,
-        files, arm_seeds,
+        files, arm_seeds, replays,
     )  # fmt: skip
+
+
+def _replays(folders: Any, where: str, base: Path) -> tuple[str, ...]:
+    """The absolute paths of the results folders ``replays`` names (relative ones found against
+    ``base``); each must hold a ``matrix.json`` (the runs it was meant to hold) or finished runs."""
+    if not isinstance(folders, list) or not all(isinstance(f, str) and f for f in folders):
+        raise ModbenchError(f"{where} must be a list of results folders (relative to the matrix file)")
+    refuse_duplicates(folders, where, "folder")
+    found = []
+    for folder in folders:
+        path = Path(os.path.abspath(base / folder))
+        if not is_results_folder(path):
+            raise ModbenchError(
+                f"{where}: {folder!r} ({path}) is not a results folder (neither {MATRIX_FILE} nor a finished "
+                "run, which 'modbench run' writes)"
+            )
+        found.append(str(path))
+    return tuple(found)
 
 
 def _check_settings(arm: Arm, settings: dict[str, Any], files: ArmFiles, where: str) -> None:

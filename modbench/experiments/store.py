@@ -147,6 +147,11 @@ def _parse_curve(run_dir: Path) -> list[dict[str, Any]]:
     return parsed
 
 
+def is_results_folder(path: Path) -> bool:
+    """A folder ``modbench run`` wrote: it holds a ``matrix.json`` or at least one finished run."""
+    return (path / MATRIX_FILE).is_file() or any(path.glob(f"*/{DONE_FILE}"))
+
+
 def finished_curve(run_dir: Path) -> list[dict[str, float]]:
     """The curve of a finished run; ``CorruptRunError`` if DONE is there but the files are not
     sound (``read_finished_run``)."""

@@ -17,18 +17,21 @@ against its untransferred twin. Each row says which interval it carries
 
 from __future__ import annotations
 
+import dataclasses
+import math
 import os
 import shutil
 import tempfile
 import warnings
-from dataclasses import asdict, astuple, dataclass
+from dataclasses import asdict, astuple, dataclass, field
 from importlib import resources
 from pathlib import Path
 from typing import Any
 
 from modbench.analysis import metrics
-from modbench.analysis.claims import Claim, thesis_claims
+from modbench.analysis.claims import NOT_MEASURED, Claim, thesis_claims
 from modbench.analysis.floor import Floor, cached_floors
+from modbench.analysis.replay import ReplayRow, replay_rows
 from modbench.analysis.results import (
     ASYMPTOTE_LAST,
     ResultSet,
@@ -62,6 +65,82 @@ class Outputs:
 
 
 @dataclass(frozen=True)
+class ArmAnswer:
+    """What one arm of a replayed folder shows at the task level: each seed's epochs to the
+    threshold (by the running mean; None: not reached by its last epoch)."""
+
+    scenario: str
+    arm: str
+    decomposition: str
+    seeds: tuple[int, ...]
+    epochs_to_threshold: tuple[int | None, ...]
+    last_epochs: tuple[int, ...]
+
+    @property
+    def text(self) -> str:
+        reached = [e for e in self.epochs_to_threshold if e is not None]
+        censored = [
+            last for e, last in zip(self.epochs_to_threshold, self.last_epochs, strict=True) if e is None
+        ]
+        parts = [f"{len(reached)} of {len(self.seeds)} seed{'s' if len(self.seeds) > 1 else ''}"]
+        if reached:
+            parts.append("at epoch" + ("s " if len(reached) > 1 else " ") + ", ".join(map(str, reached)))
+        if censored:
+            parts.append(
+                "not by epoch" + ("s " if len(censored) > 1 else " ") + ", ".join(map(str, censored))
+            )
+        return "; ".join(parts)
+
+
+@dataclass(frozen=True)
+class ReplayedFolder:
+    """A results folder that the reported runs replay (the committed campaign): each arm's
+    task-level answer and the thesis claims as its own runs decide them."""
+
+    root: str
+    name: str
+    description: str
+    runs: int
+    arms: list[ArmAnswer]
+    claims: list[Claim]
+
+
+def answer_arms(folders: list[ReplayedFolder]) -> list[tuple[str, ArmAnswer]]:
+    """Each arm of the replayed folders once, its seeds pooled over the folders holding it (a
+    scenario's DDPG+HER seeds run to another cap, say), with the names of those folders."""
+    merged: dict[tuple[str, str, str], tuple[list[str], ArmAnswer]] = {}
+    for folder in folders:
+        for arm in folder.arms:
+            key = (arm.scenario, arm.arm, arm.decomposition)
+            if key not in merged:
+                merged[key] = ([folder.name], arm)
+                continue
+            names, seen = merged[key]
+            merged[key] = (
+                [*names, folder.name],
+                dataclasses.replace(
+                    seen,
+                    seeds=seen.seeds + arm.seeds,
+                    epochs_to_threshold=seen.epochs_to_threshold + arm.epochs_to_threshold,
+                    last_epochs=seen.last_epochs + arm.last_epochs,
+                ),
+            )
+    return [(", ".join(names), arm) for names, arm in merged.values()]
+
+
+def answer(folders: list[ReplayedFolder]) -> list[tuple[str, Claim]]:
+    """Each thesis claim once, as the folder that measures it decides it (with that folder's
+    name); a claim no folder measures, as the first folder states it."""
+    out: list[tuple[str, Claim]] = []
+    texts = list(dict.fromkeys(c.claim for f in folders for c in f.claims))
+    for text in texts:
+        stated = [(f.name, c) for f in folders for c in f.claims if c.claim == text]
+        measured = [(name, c) for name, c in stated if c.status != NOT_MEASURED]
+        out += measured or [("", stated[0][1])]
+    return out
+
+
+@dataclass(frozen=True)
 class Measured:
     """Everything the report shows of a result set, before any of it is drawn."""
 
@@ -72,10 +151,15 @@ class Measured:
     aggregates: list[Aggregate]
     claims: list[Claim]
     decisions: list[DecisionRow]
+    replays: list[ReplayRow] = field(default_factory=list)  # each run against the run it replays
+    replayed: list[ReplayedFolder] = field(default_factory=list)
 
     def markdown(self) -> str:
         """The content of ``tables.md`` (``tables.markdown``)."""
-        return tables.markdown(self.results, self.rows, self.runs, self.decisions, self.claims)
+        text = tables.markdown(self.results, self.rows, self.runs, self.decisions, self.claims)
+        if not self.replays:
+            return text
+        return tables.replay_markdown(self.replays, answer_arms(self.replayed), answer(self.replayed)) + text
 
     def record(self) -> dict[str, Any]:
         """The content of ``metrics.json``."""
@@ -93,19 +177,56 @@ class Measured:
             "decisions": [asdict(d) for d in self.decisions],
             "missing_runs": [asdict(m) for m in self.results.missing],
             "notes": self.results.notes,
+            **({"replays": [asdict(r) for r in self.replays]} if self.replays else {}),
+            **({"replayed": [asdict(f) for f in self.replayed]} if self.replayed else {}),
         }
 
 
-def measure(results: ResultSet) -> Measured:
-    """The floors (measured once per target task, then read from the results folder's
-    ``floors.json``), the metric rows, the per-run rows, the aggregates and the thesis claims."""
-    floors = cached_floors([s.target for s in results.scenarios], results.root)
+def measure(results: ResultSet, floors_folder: Path | None = None) -> Measured:
+    """The floors (measured once per target task, then read from the ``floors.json`` of
+    ``floors_folder``, by default the results folder), the metric rows, the per-run rows, the
+    aggregates and the thesis claims; for runs that replay committed ones, each against its
+    original and the answer of the replayed folders (their floors cached beside these)."""
+    floors = cached_floors([s.target for s in results.scenarios], floors_folder or results.root)
     rows = metric_rows(results, floors={t: f.floor for t, f in floors.items() if f.floor is not None})
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", FutureWarning)  # arch's RandomState deprecation, inside rliable
         aggregate = aggregates(results)
     claims = thesis_claims(results, rows)
-    return Measured(results, floors, rows, run_rows(results), aggregate, claims, decision_rows(results))
+    replays, replayed = [], []
+    if results.replays:
+        run_dirs = [d for arm in results.arms.values() for d in arm.run_dirs]
+        replays = replay_rows(run_dirs, list(results.replays))
+        replayed = [_replayed_folder(folder, results.root) for folder in results.replays]
+    return Measured(
+        results, floors, rows, run_rows(results), aggregate, claims, decision_rows(results), replays, replayed
+    )
+
+
+def _replayed_folder(root: Path, floors_folder: Path) -> ReplayedFolder:
+    """The task-level answer and the thesis claims of the finished runs of a replayed folder
+    (never written to: its floors are cached in ``floors_folder``)."""
+    results = load_result_set(root)
+    floors = cached_floors([s.target for s in results.scenarios], floors_folder)
+    rows = metric_rows(results, floors={t: f.floor for t, f in floors.items() if f.floor is not None})
+    arms: dict[tuple[str, str], list[RunRow]] = {}
+    for run in run_rows(results):
+        arms.setdefault((run.scenario, run.arm), []).append(run)
+    answers = [
+        ArmAnswer(
+            scenario,
+            arm,
+            runs[0].decomposition.split(" ")[0],
+            tuple(r.seed for r in runs),
+            tuple(int(r.ttt_epochs) if math.isfinite(r.ttt_epochs) else None for r in runs),
+            tuple(r.last_epoch for r in runs),
+        )  # fmt: skip
+        for (scenario, arm), runs in arms.items()
+    ]
+    count = sum(len(a.seeds) for a in answers)
+    return ReplayedFolder(
+        str(root), results.name, results.description, count, answers, thesis_claims(results, rows)
+    )
 
 
 def _require_report_packages() -> None:
@@ -127,14 +248,36 @@ def build_report(results_root: Path, out: Path | None = None) -> Outputs:
 
     The four are written as a set: rendered into a temporary folder inside ``out`` (by default
     the results folder), then moved into place one after the other. If anything fails (the PDF,
-    say), the output folder keeps its previous files and the temporary folder is removed."""
+    say), the output folder keeps its previous files and the temporary folder is removed.
+
+    Where the folder's runs replay committed runs (a matrix's ``replays``), the full report of
+    each replayed folder is written too, into ``out/replayed/NAME/``, its replayed runs named at
+    its top with their verdicts."""
     _require_report_packages()
     results = load_result_set(results_root)
     if not results.arms and not results.missing:
         raise ModbenchError(f"{results_root}: no run to report on (run 'modbench run' first)")
     out = out or results_root
-    out.mkdir(parents=True, exist_ok=True)
     measured = measure(results)
+    outputs = _write(measured, out)
+    for folder in measured.replayed:
+        replayed = load_result_set(Path(folder.root))
+        replayed.notes[:0] = [
+            f"Replayed by {results_root}: {r.original.rsplit('/', 1)[-1]} — {r.verdict} over its first "
+            f"{r.evaluations} evaluations ({r.explanation})"
+            for r in measured.replays
+            if Path(r.original).parent == Path(folder.root)
+        ]  # fmt: skip
+        _write(measure(replayed, floors_folder=results_root), out / REPLAYED / folder.name)
+    return outputs
+
+
+REPLAYED = "replayed"  # beside a replay's report: the full reports of the folders it replays
+
+
+def _write(measured: Measured, out: Path) -> Outputs:
+    """Render ``measured`` and write its four files into ``out`` as a set."""
+    out.mkdir(parents=True, exist_ok=True)
     html = _render(_context(measured))
     outputs = Outputs(out / "report.html", out / "report.pdf", out / "metrics.json", out / "tables.md")
     _remove_stale_staging(out)
@@ -257,4 +400,12 @@ def _context(measured: Measured) -> dict[str, Any]:
         "decision_columns": tables.DECISION_COLUMNS,
         "decision_rule": tables.DECISION_RULE,
         "last": ASYMPTOTE_LAST,
+        "replays": tables.replay_table(measured.replays),
+        "replay_columns": tables.REPLAY_COLUMNS,
+        "replay_plot": plots.replay_curves(measured.replays) if measured.replays else None,
+        "replayed": [{"folder": f, "report": f"{REPLAYED}/{f.name}/report.html"} for f in measured.replayed],
+        "answer": answer(measured.replayed),
+        "answer_arms": answer_arms(measured.replayed),
+        "answer_arm_columns": tables.ANSWER_ARM_COLUMNS,
+        "answer_columns": tables.ANSWER_COLUMNS,
     }

@@ -9,6 +9,7 @@ from typing import Any
 import numpy as np
 
 from modbench.analysis.metrics import THRESHOLD
+from modbench.analysis.replay import NO_ORIGINAL, ReplayRow
 from modbench.analysis.results import ResultSet
 from modbench.analysis.rows import Aggregate, curve_band
 from modbench.analysis.stats import interval_label
@@ -163,4 +164,31 @@ def similarity_heatmap(results: ResultSet) -> str | None:
     )  # fmt: skip
     ax.set(xlabel="stored module", ylabel="target module")
     ax.tick_params(axis="x", rotation=35)
+    return png_data_uri(fig)
+
+
+def replay_curves(replays: list[ReplayRow]) -> str | None:
+    """One panel per replayed run: its task success over its evaluations (solid) on the
+    original's whole curve (dashed), the verdict in the title."""
+    shown = [r for r in replays if r.verdict != NO_ORIGINAL]
+    if not shown:
+        return None
+    plt = _pyplot()
+    columns = min(3, len(shown))
+    rows = -(-len(shown) // columns)
+    fig, axes = plt.subplots(rows, columns, figsize=(4.2 * columns, 3.0 * rows), squeeze=False)
+    for ax, replay in zip(axes.flat, shown, strict=False):
+        ax.plot(range(len(replay.original_success)), replay.original_success, color="0.55",
+                linestyle="--", linewidth=1.2, label="committed original")  # fmt: skip
+        ax.plot(range(len(replay.success)), replay.success, color="tab:blue", linewidth=1.8,
+                label="replay on this machine")  # fmt: skip
+        ax.axhline(THRESHOLD, color="black", linewidth=0.7, linestyle=":")
+        ax.set_title(f"{replay.arm} seed {replay.seed}: {replay.verdict}", fontsize=9)
+        ax.set_xlabel("epoch")
+        ax.set_ylabel("task test success")
+        ax.set_ylim(-0.02, 1.02)
+    for ax in list(axes.flat)[len(shown) :]:
+        ax.axis("off")
+    axes.flat[0].legend(fontsize=7, loc="upper left")
+    fig.tight_layout()
     return png_data_uri(fig)

@@ -6,11 +6,13 @@ from __future__ import annotations
 import json
 import math
 import platform
+from pathlib import Path
 from typing import Any
 
 from modbench.analysis import metrics
 from modbench.analysis.claims import Claim
 from modbench.analysis.floor import FLOORS_FILE, Floor
+from modbench.analysis.replay import NO_ORIGINAL, ReplayRow
 from modbench.analysis.results import TASK, TWIN_SUFFIX, ArmCurves, ResultSet, ScenarioInfo
 from modbench.analysis.rows import (
     MAX_INTERIMS,
@@ -270,6 +272,42 @@ def markdown(
 
 
 CLAIM_COLUMNS = ("Claim of the thesis", "Where", "Measured here", "Status")
+ANSWER_ARM_COLUMNS = ("Scenario", "Arm", "Decomposition", f"Reached {_AT} (mean of 3 evaluations)", "Results")
+ANSWER_COLUMNS = ("Claim of the thesis", "Where", "Decided by", "Measured there", "Status")
+REPLAY_COLUMNS = (
+    "Run", "Replays", "Evaluations compared", "Verdict", "Largest gap in a success rate (noise band there)",
+    "Why",
+)  # fmt: skip
+
+
+def replay_table(replays: list[ReplayRow]) -> list[list[str]]:
+    """One row per replayed run (``REPLAY_COLUMNS``): what it replays and how it compares."""
+    return [
+        [
+            f"{r.arm} seed {r.seed}",
+            "/".join(Path(r.original).parts[-2:]) if r.original else "—",
+            str(r.evaluations) if r.verdict != NO_ORIGINAL else "—",
+            r.verdict,
+            f"{r.largest_gap:.2f} ({r.band:.2f})" if r.verdict != NO_ORIGINAL else "—",
+            r.explanation,
+        ]
+        for r in replays
+    ]
+
+
+def replay_markdown(
+    replays: list[ReplayRow], arms_answer: list[tuple[str, Any]], claims: list[tuple[str, Claim]]
+) -> str:
+    """The first section of ``tables.md`` for a matrix that replays committed runs: each arm of
+    the replayed folders (``build.answer_arms``), the thesis claims as they decide them, then
+    each replay against its original."""
+    lines = ["# The thesis answer, from the replayed results", ""]
+    arms = [[a.scenario, f"`{a.arm}`", a.decomposition or "—", a.text, names] for names, a in arms_answer]
+    lines += [*_markdown_table(ANSWER_ARM_COLUMNS, arms), ""]
+    body = [[c.claim, c.source, name or "—", c.measured, f"**{c.status}**"] for name, c in claims]
+    lines += [*_markdown_table(ANSWER_COLUMNS, body), ""]
+    lines += ["# This machine against them", "", *_markdown_table(REPLAY_COLUMNS, replay_table(replays)), ""]
+    return "\n".join(lines) + "\n"
 
 
 def _markdown_cell(row: MetricRow | None) -> str:

@@ -1,0 +1,231 @@
+"""Replays: runs of a matrix that repeat committed runs, compared with them row by row.
+
+A matrix's ``replays`` names results folders (the committed thesis campaign, say). Each finished
+run of the matrix is matched with the finished run there of the same scenario, arm, seed, agent,
+task, settings, files and budget but for the epoch cap (a replay may be a prefix of a longer run,
+or of one the stop rule ended). The two curves are compared over the evaluations both have:
+
+- **identical**: every compared row equal in every column but the wall time;
+- **within noise**: the same epochs and env steps, and every success rate (the task's and each
+  module's, each a fraction of ``n`` test episodes) within the binomial noise of two independent
+  evaluations: ``|a - b| <= z * sqrt(2 p (1 - p) / n)``, ``p`` the two rates' mean (kept at least
+  ``1 / (2 n)`` from 0 and 1), ``z`` the two-sided normal quantile of ``NOISE_ALPHA`` divided over
+  every compared rate (Bonferroni);
+- **different**: otherwise.
+
+Training is seeded and runs one torch thread, so on the same CPU model with the same packages a
+replay is expected to be identical. Another CPU model may round floating-point sums differently;
+from the first rounding that differs, the two runs are two draws of the same seed, and only their
+first evaluations can be expected within noise. Each row therefore names both CPUs and the
+packages that differ.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from statistics import NormalDist
+from typing import Any
+
+from modbench.core.files import read_json
+from modbench.core.records import KEY_FIELDS
+from modbench.experiments.store import (
+    DONE_FILE,
+    PROVENANCE_FILE,
+    CorruptRunError,
+    read_finished_run,
+)
+
+IDENTICAL, WITHIN_NOISE, DIFFERENT, NO_ORIGINAL = "identical", "within noise", "different", "no original"
+NOISE_ALPHA = 0.05  # family-wise: over every success rate a replay compares
+IGNORED_COLUMNS = ("wall_s",)  # columns that differ between two runs of the same computation
+BUDGET_CAP = "epochs"  # the budget field a replay may set lower (or higher) than its original
+
+
+@dataclass(frozen=True)
+class CurveMatch:
+    """Two curves compared over their common evaluations."""
+
+    verdict: str  # IDENTICAL, WITHIN_NOISE or DIFFERENT (NO_ORIGINAL: nothing to compare with)
+    evaluations: int  # rows compared (epoch 0 included)
+    largest_gap: float  # the largest |replay - original| over the compared success rates
+    band: float  # the noise band at that rate (the gap allowed there)
+    first_difference: int | None  # the first epoch at which a compared column differs (None: none)
+
+
+@dataclass(frozen=True)
+class ReplayRow:
+    """One run of the matrix and the committed run it replays."""
+
+    key: str
+    scenario: str
+    arm: str
+    seed: int
+    original: str  # the original run's folder, "" when none matches
+    verdict: str  # IDENTICAL, WITHIN_NOISE, DIFFERENT or NO_ORIGINAL
+    evaluations: int
+    largest_gap: float
+    band: float
+    first_difference: int | None
+    cpu: str
+    original_cpu: str
+    packages_differ: tuple[str, ...]  # "name a -> b" for each package whose version differs
+    original_commit: str
+    commit: str
+    success: tuple[float, ...] = ()  # the replay's task success at each of its evaluations
+    original_success: tuple[float, ...] = ()  # the original's, every evaluation it has
+
+    @property
+    def same_machine_kind(self) -> bool:
+        """The same CPU model and packages: where a replay is expected to be identical."""
+        return self.cpu == self.original_cpu and not self.packages_differ
+
+    @property
+    def explanation(self) -> str:
+        """Why the verdict is what one should expect, or is not."""
+        if self.verdict == NO_ORIGINAL:
+            return "no finished run in the replayed folders has this configuration"
+        where = (
+            "same CPU model and packages"
+            if self.same_machine_kind
+            else "; ".join(
+                ([f"another CPU ({self.original_cpu})"] if self.cpu != self.original_cpu else [])
+                + ([f"packages differ: {', '.join(self.packages_differ)}"] if self.packages_differ else [])
+            )
+        )
+        if self.verdict == IDENTICAL:
+            return f"{where}: every compared row equal"
+        first = f"; first difference at epoch {self.first_difference}"
+        if self.same_machine_kind:
+            return f"{where}, yet the rows differ{first}: the run is not deterministic here"
+        return f"{where}: floating-point sums may round differently{first}"
+
+
+def compare_curves(
+    replay: list[dict[str, float]], original: list[dict[str, float]], test_episodes: int
+) -> CurveMatch:
+    """Compare two curves (rows of ``curve.csv``) over the evaluations both have."""
+    n = min(len(replay), len(original))
+    columns = [c for c in replay[0] if c in original[0] and c not in IGNORED_COLUMNS] if n else []
+    first = next(
+        (int(replay[i]["epoch"]) for i in range(n) if any(replay[i][c] != original[i][c] for c in columns)),
+        None,
+    )
+    rates = [c for c in columns if c == "success_rate" or c.startswith("success/")]
+    pairs = [(replay[i][c], original[i][c]) for i in range(n) for c in rates]
+    z = NormalDist().inv_cdf(1 - NOISE_ALPHA / (2 * max(1, len(pairs))))
+    largest, band = 0.0, _band(0.0, 0.0, test_episodes, z)
+    same_grid = all(replay[i][c] == original[i][c] for i in range(n) for c in ("epoch", "env_steps"))
+    within = same_grid and n > 0
+    for a, b in pairs:
+        allowed = _band(a, b, test_episodes, z)
+        if abs(a - b) > allowed:
+            within = False
+        if abs(a - b) > largest:
+            largest, band = abs(a - b), allowed
+    verdict = IDENTICAL if n and first is None else WITHIN_NOISE if within else DIFFERENT
+    return CurveMatch(verdict, n, largest, band, first)
+
+
+def _band(a: float, b: float, n: int, z: float) -> float:
+    """The gap two rates of ``n`` test episodes each may show by chance at quantile ``z``."""
+    edge = 1 / (2 * n)
+    p = min(max((a + b) / 2, edge), 1 - edge)
+    return z * math.sqrt(2 * p * (1 - p) / n)
+
+
+def match_key(config: dict[str, Any]) -> str:
+    """What a replay and its original share: the fields of the config its run key hashes
+    (``KEY_FIELDS``), the budget without its epoch cap, as canonical text."""
+    keyed = {k: config[k] for k in KEY_FIELDS if k in config}
+    keyed["budget"] = {k: v for k, v in (config.get("budget") or {}).items() if k != BUDGET_CAP}
+    return json.dumps(keyed, sort_keys=True, default=str)
+
+
+@dataclass(frozen=True)
+class _Original:
+    folder: Path
+    rows: list[dict[str, float]]
+    provenance: dict[str, Any]
+
+
+def _originals(folders: list[Path]) -> dict[str, _Original]:
+    """Every sound finished run of ``folders`` by its ``match_key`` (the first folder wins)."""
+    found: dict[str, _Original] = {}
+    for folder in folders:
+        for done in sorted(folder.glob(f"*/{DONE_FILE}")):
+            try:
+                config, rows = read_finished_run(done.parent)
+            except CorruptRunError:
+                continue  # the original's own report names it; it cannot be replayed
+            provenance = read_json(done.parent / PROVENANCE_FILE) or {}
+            found.setdefault(match_key(config), _Original(done.parent, rows, provenance))
+    return found
+
+
+def replay_rows(run_dirs: list[Path], folders: list[Path]) -> list[ReplayRow]:
+    """One row per finished run in ``run_dirs``, compared with its original in ``folders``."""
+    originals = _originals(folders)
+    out = []
+    for run_dir in run_dirs:
+        config, rows = read_finished_run(run_dir)
+        provenance = read_json(run_dir / PROVENANCE_FILE) or {}
+        original = originals.get(match_key(config))
+        if original is None:
+            match, before = CurveMatch(NO_ORIGINAL, 0, 0.0, 0.0, None), _Original(Path(), [], {})
+        else:
+            match = compare_curves(rows, original.rows, int(config["budget"]["test_episodes"]))
+            before = original
+        out.append(
+            ReplayRow(
+                key=run_dir.name,
+                scenario=config["scenario"],
+                arm=config["arm"],
+                seed=int(config["seed"]),
+                original=str(before.folder) if original is not None else "",
+                verdict=match.verdict,
+                evaluations=match.evaluations,
+                largest_gap=match.largest_gap,
+                band=match.band,
+                first_difference=match.first_difference,
+                cpu=_cpu(provenance),
+                original_cpu=_cpu(before.provenance) if original is not None else "",
+                packages_differ=_packages_differ(before.provenance, provenance)
+                if original is not None
+                else (),
+                original_commit=_commit(before.provenance),
+                commit=_commit(provenance),
+                success=_success(rows),
+                original_success=_success(before.rows),
+            )
+        )
+    return out
+
+
+def _success(rows: list[dict[str, float]]) -> tuple[float, ...]:
+    return tuple(row["success_rate"] for row in rows)
+
+
+def _cpu(provenance: dict[str, Any]) -> str:
+    return str(provenance.get("cpu") or "unknown CPU")
+
+
+def _commit(provenance: dict[str, Any]) -> str:
+    git = provenance.get("git")
+    return str(git.get("commit") or "")[:7] if isinstance(git, dict) else ""
+
+
+def _packages_differ(original: dict[str, Any], replay: dict[str, Any]) -> tuple[str, ...]:
+    before, after = original.get("packages"), replay.get("packages")
+    if not isinstance(before, dict) or not isinstance(after, dict):
+        return ("unknown",)
+    before = {**before, "python": original.get("python")}
+    after = {**after, "python": replay.get("python")}
+    names = sorted(set(before) | set(after))
+    return tuple(
+        f"{n} {before.get(n, 'absent')} -> {after.get(n, 'absent')}"
+        for n in names
+        if before.get(n) != after.get(n)
+    )
