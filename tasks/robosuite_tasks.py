@@ -23,9 +23,11 @@ times the control period (per control step, as Fetch's), ``object_rot`` Fetch's 
 The action: OSC_POSITION's delta in the base frame (1 = 5 cm, as Fetch's), the gripper sign
 flipped (robosuite: +1 closes; canonical: +1 opens).
 
-Cheap resets and steps: no renderer, no offscreen context, no camera observations, no
-observables, ``hard_reset=False`` (robosuite's default reloads the whole model, ~1.3 s; a soft
-reset here takes milliseconds and re-samples the same placements).
+Cheap resets and steps: no renderer, no offscreen context (unless ``render_mode="rgb_array"``: the
+report's filmstrips, ``render`` draws robosuite's ``sideview`` camera offscreen, under
+``MUJOCO_GL=egl`` or ``osmesa``), no camera observations, no observables, ``hard_reset=False``
+(robosuite's default reloads the whole model, ~1.3 s; a soft reset here takes milliseconds and
+re-samples the same placements).
 
 Episode length: 50 steps for Reach, Push and PickAndPlace, as Fetch's (the arm moves up to
 5 cm a step in both); 100 for Stack, which chains grasp, lift, carry and place.
@@ -50,6 +52,8 @@ TABLE_TOP = 0.8
 OBJECT_RANGE = 0.15
 TARGET_RANGE = 0.15
 AIR_HEIGHT = 0.3
+RENDER_SIZE = 256  # pixels (height and width) of an rgb_array frame
+RENDER_CAMERA = "sideview"  # robosuite's camera beside the table: the arm, the gripper and the cube in view
 
 
 @dataclass(frozen=True)
@@ -68,8 +72,10 @@ _VARIANTS: dict[str, _Variant] = {
 }
 
 
-def make_robosuite_env(scene: str, horizon: int) -> Any:
-    """robosuite's ``scene`` with the Panda, OSC_POSITION + GRIP, no rendering or cameras."""
+def make_robosuite_env(scene: str, horizon: int, offscreen: bool = False) -> Any:
+    """robosuite's ``scene`` with the Panda, OSC_POSITION + GRIP, no rendering or cameras (with
+    ``offscreen``, an offscreen render context: ``env.sim.render`` draws frames, still no camera
+    observations)."""
     import robosuite
     from robosuite.controllers import load_composite_controller_config, load_part_controller_config
 
@@ -82,7 +88,7 @@ def make_robosuite_env(scene: str, horizon: int) -> Any:
         robots="Panda",
         controller_configs=config,
         has_renderer=False,
-        has_offscreen_renderer=False,
+        has_offscreen_renderer=offscreen,
         use_camera_obs=False,
         use_object_obs=True,
         reward_shaping=False,
@@ -147,17 +153,22 @@ ROBOSUITE_TASKS: dict[str, TaskSpec] = {name: _spec(name, v) for name, v in _VAR
 class RobosuiteTask(GoalTask):
     """One robosuite task; ``task`` is a key of ``ROBOSUITE_TASKS``; ``spec`` replaces its spec."""
 
-    metadata: dict[str, Any] = {"render_modes": []}
+    metadata: dict[str, Any] = {"render_modes": ["rgb_array"], "render_fps": 20}
 
-    def __init__(self, task: str, spec: TaskSpec | None = None) -> None:
+    def __init__(self, task: str, render_mode: str | None = None, spec: TaskSpec | None = None) -> None:
         super().__init__(spec or ROBOSUITE_TASKS[task])
+        if render_mode not in (None, "rgb_array"):
+            raise ValueError(f"render_mode {render_mode!r}: a robosuite task renders 'rgb_array' frames only")
+        self.render_mode = render_mode
         import mujoco
         from gymnasium_robotics.utils import rotations
 
         self._mujoco, self._mat2euler = mujoco, rotations.mat2euler
         self._task = task
         variant = _VARIANTS[task]
-        env = make_robosuite_env(variant.scene, horizon=self.task_spec.max_episode_steps)
+        env = make_robosuite_env(
+            variant.scene, horizon=self.task_spec.max_episode_steps, offscreen=render_mode == "rgb_array"
+        )
         for name in list(env._observables):  # features come from MuJoCo's data directly
             env.modify_observable(name, "enabled", False)
         if task in ("Push", "PickAndPlace"):
@@ -255,6 +266,15 @@ class RobosuiteTask(GoalTask):
 
     def random_generators(self) -> list[np.random.Generator]:
         return [self.np_random, self._env.rng]
+
+    def render(self) -> np.ndarray | None:
+        """With ``render_mode="rgb_array"``, the scene seen by ``RENDER_CAMERA`` (uint8, H x W x 3,
+        top row first: MuJoCo's offscreen buffer starts at the bottom row, so it is flipped). The
+        adapters' goals are not part of robosuite's scene: no goal marker is drawn."""
+        if self.render_mode != "rgb_array":
+            return None
+        frame = self._env.sim.render(width=RENDER_SIZE, height=RENDER_SIZE, camera_name=RENDER_CAMERA)
+        return np.ascontiguousarray(np.flipud(frame))
 
     def close(self) -> None:
         self._env.close()

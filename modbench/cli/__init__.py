@@ -35,6 +35,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         load_builtin_tasks()
         load_builtin_agents()
+        if hasattr(args, "plugin"):  # --plugin FILE: imported before the command looks up a name
+            from pathlib import Path
+
+            from modbench.experiments.plugins import load_plugins
+
+            args.plugins = load_plugins(args.plugin, Path.cwd(), "--plugin")
         return int(args.func(args))
     except ModbenchError as error:
         print(f"modbench: error: {error}", file=sys.stderr)

@@ -116,6 +116,14 @@ def add_runner_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--address", help="address of an existing Ray cluster (with --backend ray)")
 
 
+def add_tensorboard_argument(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--tensorboard", action="store_true",
+        help="also write each epoch's scalars (test and module success, hand-over, return) into "
+        "RUN/tensorboard/ as the run trains: tensorboard --logdir FOLDER; not part of the run key",
+    )  # fmt: skip
+
+
 def parse_settings(pairs: list[str]) -> dict[str, object]:
     """``KEY=VALUE`` pairs; values are JSON (numbers, true/false, lists), else plain strings."""
     settings: dict[str, object] = {}
@@ -138,3 +146,12 @@ def print_table(header: Sequence[str], rows: Sequence[Sequence[str]]) -> None:
     widths = [max(len(r[i]) for r in [header, *rows]) for i in range(len(header))]
     for row in [header, *rows]:
         print("  ".join(cell.ljust(w) for cell, w in zip(row, widths, strict=True)).rstrip())
+
+
+def add_plugin_argument(p: argparse.ArgumentParser) -> None:
+    """``--plugin FILE`` (repeatable): the plugins ``modbench.cli.main`` loads into ``args.plugins``."""
+    p.add_argument(
+        "--plugin", action="append", default=[], metavar="FILE",
+        help="a Python file (or dotted module name) registering agents or tasks of your own, imported "
+        "first (repeatable; README: Plugins)",
+    )  # fmt: skip

@@ -14,6 +14,7 @@ from modbench.cli.args import (
     EXIT_USAGE,
     Parser,
     add_command,
+    add_plugin_argument,
     non_negative,
     positive,
     print_table,
@@ -127,10 +128,12 @@ def add_parsers(sub: Any) -> None:
         if name != "ls":
             p.add_argument("id", help="module id, as 'modbench repo ls' prints it")
         p.add_argument("--repo", help="repository folder (default: the one shipped with modbench)")
+        add_plugin_argument(p)  # the skills (and tasks) of plugins' modules are known
 
     p = add_command(sub, "similarity", cmd_similarity)
     p.add_argument("task", help="task id, e.g. modbench/FetchPush-v0")
     p.add_argument("--repo", help="repository folder (default: the one shipped with modbench)")
+    add_plugin_argument(p)
     p.add_argument(
         "--probe", type=non_negative, default=0, metavar="EPISODES",
         help="also measure each compatible module's zero-shot success over EPISODES episodes",

@@ -9,6 +9,7 @@ from typing import TYPE_CHECKING, Any
 
 from modbench.cli.args import (
     add_command,
+    add_plugin_argument,
     add_runner_arguments,
     print_table,
 )
@@ -132,6 +133,7 @@ def add_parsers(sub: Any) -> None:
     p = add_command(sub, "report", cmd_report)
     p.add_argument("results", help="results folder written by 'modbench run' (e.g. results/smoke)")
     p.add_argument("--out", help="folder of the report files (default: the results folder)")
+    add_plugin_argument(p)  # a run's task from a plugin: its modules and episode length
 
     p = add_command(sub, "regress", cmd_regress)
     p.add_argument("--profile", default="ci", help="matrix profile or file (default ci)")

@@ -11,7 +11,9 @@ from typing import TYPE_CHECKING, Any
 from modbench.cli.args import (
     add_budget_arguments,
     add_command,
+    add_plugin_argument,
     add_runner_arguments,
+    add_tensorboard_argument,
     budget_fields,
     budget_from,
     parse_settings,
@@ -27,7 +29,7 @@ if TYPE_CHECKING:
     from modbench.learn.agents import EvalPoint
 
 
-def _train_with_bar(spec: RunSpec, out: Path) -> list[dict[str, Any]]:
+def _train_with_bar(spec: RunSpec, out: Path, tensorboard: bool = False) -> list[dict[str, Any]]:
     """``runner.run_one`` with a progress bar of its epochs; returns the curve rows."""
     import torch
     from tqdm import tqdm
@@ -44,7 +46,7 @@ def _train_with_bar(spec: RunSpec, out: Path) -> list[dict[str, Any]]:
         bars[0].update()
 
     try:
-        return run_one(spec, out, on_epoch, threads=torch.get_num_threads())
+        return run_one(spec, out, on_epoch, tensorboard=tensorboard, threads=torch.get_num_threads())
     finally:
         for bar in bars:
             bar.close()
@@ -59,13 +61,17 @@ def cmd_train(args: argparse.Namespace) -> int:
     import torch
 
     torch.set_num_threads(args.threads)
+    if args.tensorboard:
+        from modbench.experiments.tensorboard import require_tensorboard
+
+        require_tensorboard()
     task = task_spec(args.task).id
     settings = {"device": args.device, **parse_settings(args.set)}
     from modbench.experiments.matrix import train_spec
 
-    spec = train_spec(args.agent, settings, task, budget_from(args), args.seed)
+    spec = train_spec(args.agent, settings, task, budget_from(args), args.seed, getattr(args, "plugins", ()))
     out = Path(args.out or f"results/train/{args.agent}-{task.replace('/', '_')}-seed{args.seed}")
-    last = _train_with_bar(spec, out)[-1]
+    last = _train_with_bar(spec, out, args.tensorboard)[-1]
     print(f"{out}: epoch {last['epoch']}, test success {last['success_rate']:.2f}, {last['wall_s']:.0f} s")
     return 0
 
@@ -105,6 +111,7 @@ def run_with_progress(matrix: Matrix, results: Path, args: argparse.Namespace) -
             report = run_matrix(
                 matrix, results, args.workers, on_finish=lambda spec, ok: bars[0].update(),
                 backend=args.backend, address=args.address, on_progress=progress, on_start=start,
+                tensorboard=getattr(args, "tensorboard", False),
             )  # fmt: skip
         except MatrixInterrupted as interrupted:
             for bar in bars:
@@ -133,7 +140,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     Run every run of a matrix file or shipped profile (smoke, ...) that is not finished yet, in a pool of
     worker processes; each run gets its own directory under --results.
     """
-    from modbench.experiments.matrix import load_matrix, scenario_matrix
+    from modbench.experiments.matrix import load_matrix, scenario_matrix, with_plugins
 
     budget = budget_fields(args)
     if (args.matrix is None) == (args.scenario is None):
@@ -147,10 +154,16 @@ def cmd_run(args: argparse.Namespace) -> int:
         if args.scenario is None
         else scenario_matrix(args.scenario, args.seeds, budget)
     )
+    matrix = with_plugins(matrix, getattr(args, "plugins", ()))  # --plugin: after the matrix's own
+    matrix = matrix.with_settings(parse_settings(args.set))
     results = Path(args.results or f"results/{matrix.name}")
     if args.dry_run:
         _print_plan(matrix, results)
         return 0
+    if args.tensorboard:
+        from modbench.experiments.tensorboard import require_tensorboard
+
+        require_tensorboard()  # one line now, not a failure of every run
     report = run_with_progress(matrix, results, args)
     if args.scenario is not None:
         _print_jumpstart(results)
@@ -158,30 +171,48 @@ def cmd_run(args: argparse.Namespace) -> int:
 
 
 def _print_plan(matrix: Matrix, results: Path) -> None:
-    """``run --dry-run``: every run, what is done of it, its resolved settings, budget and estimate."""
-    from modbench.experiments.runner import plan
+    """``run --dry-run``: every run, what is done of it, its resolved settings, budget and estimate
+    (with where its seconds come from), after the arms' transfer sources are checked (``plan``)."""
+    from modbench.experiments.runner import ESTIMATE_SOURCES, plan
+    from modbench.learn.agents import make_agent
 
     planned = plan(matrix, results)
     print(f"matrix {matrix.name}: {len(planned)} runs -> {results} (dry run: nothing is trained)")
     rows = []
     for run in planned:
         if run.status == "finished":
-            estimate = "-"
+            estimate, source = "-", "-"
         else:
             estimate = "unknown" if run.estimate_s is None else _hours(run.estimate_s)
-        rows.append((run.spec.key, run.spec.scenario, run.spec.arm, str(run.spec.seed), run.status, estimate))
-    print_table(("run", "scenario", "arm", "seed", "status", "CPU estimate to the cap"), rows)
+            source = run.estimate_from or "-"
+        rows.append(
+            (run.spec.key, run.spec.scenario, run.spec.arm, str(run.spec.seed), run.status, estimate, source)
+        )
+    print_table(
+        ("run", "scenario", "arm", "seed", "status", "CPU estimate to the cap", "estimated from"), rows
+    )
     for run in planned:
         print(f"{run.spec.key}: budget {json.dumps(run.spec.budget.record(), sort_keys=True)}")
         print(f"  settings {json.dumps(run.resolved_settings, sort_keys=True, default=str)}")
+    noted = set()
+    for run in planned:  # what a default the arm does not set decides (M-DDPG: the module it copies)
+        arm = (run.spec.scenario, run.spec.arm)
+        if arm not in noted:
+            noted.add(arm)
+            for note in make_agent(run.spec.agent, **run.spec.run_settings).plan_notes(run.spec.task):
+                print(f"{run.spec.arm} (scenario {run.spec.scenario}): {note}")
     todo = [r for r in planned if r.status != "finished"]
     known = [r.estimate_s for r in todo if r.estimate_s is not None]
     unknown = len(todo) - len(known)
+    used = sorted({r.estimate_from for r in todo if r.estimate_from})
     print(
         f"{len(planned) - len(todo)} finished, {len(todo)} to do; estimated CPU {_hours(sum(known))}"
         + (f" for {len(known)} of them ({unknown} without a finished run of their agent and task "
            f"in {results} to estimate from)" if unknown else "")
     )  # fmt: skip
+    for source in used:
+        where = ESTIMATE_SOURCES[source].replace("the results folder", str(results))
+        print(f"  estimated from {source}: {where}")
 
 
 def _hours(seconds: float) -> str:
@@ -217,17 +248,20 @@ def add_parsers(sub: Any) -> None:
     p.add_argument("--task", required=True, help="task id, e.g. modbench/FetchReach-v0")
     p.add_argument("--seed", type=seed_number, default=0, help="seed (default 0)")
     p.add_argument("--out", help="run directory (default results/train/AGENT-TASK-seedS)")
+    add_plugin_argument(p)
     add_budget_arguments(p)
     p.add_argument(
         "--set", action="append", default=[], metavar="KEY=VALUE",
         help="agent setting, e.g. --set lr_actor=0.0005 (repeatable)",
     )  # fmt: skip
+    add_tensorboard_argument(p)
 
     p = add_command(sub, "run", cmd_run)
     p.add_argument(
         "matrix", nargs="?", help="matrix TOML file, or a profile name (see modbench/experiments/profiles)"
     )
     p.add_argument("--results", help="results folder (default results/MATRIX-NAME)")
+    add_plugin_argument(p)
     p.add_argument(
         "--scenario", metavar="NAME",
         help="instead of a matrix: every arm of this scenario (see 'modbench scenarios') for --seeds, at "
@@ -241,6 +275,12 @@ def add_parsers(sub: Any) -> None:
         help="list the runs (key, status, resolved settings, budget, a CPU estimate from the finished runs "
         "of the same agent and task) and exit without training",
     )  # fmt: skip
+    p.add_argument(
+        "--set", action="append", default=[], metavar="[ARM.]KEY=VALUE",
+        help="agent setting for every arm (KEY=VALUE) or one arm (ARM.KEY=VALUE), over the matrix's own; "
+        "part of the run keys (repeatable)",
+    )  # fmt: skip
+    add_tensorboard_argument(p)
     add_runner_arguments(p)
     budget = p.add_argument_group("budget (with --scenario; a matrix file has its own [budget])")
     add_budget_arguments(budget)

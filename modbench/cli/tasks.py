@@ -8,6 +8,7 @@ from typing import TYPE_CHECKING, Any
 
 from modbench.cli.args import (
     add_command,
+    add_plugin_argument,
     print_table,
 )
 from modbench.core.registry import task_spec
@@ -32,20 +33,21 @@ def cmd_tasks(args: argparse.Namespace) -> int:
 
 
 def agent_settings(name: str) -> list[tuple[str, str, str]]:
-    """(setting, type, default) of an agent's own settings: a learner agent's ``Settings`` fields,
-    else its constructor's keyword parameters."""
+    """(setting, type, default) of an agent's own settings: the fields of its ``Settings`` dataclass
+    (a learner agent's, or a plugin agent's that declares one), else its constructor's keyword
+    parameters."""
     import dataclasses
     import inspect
     import typing
 
     from modbench.learn.agents import agent_factory
-    from modbench.learn.base import LearnerAgent
 
     factory = agent_factory(name)
-    if isinstance(factory, type) and issubclass(factory, LearnerAgent):
-        hints = typing.get_type_hints(factory.Settings)
+    declared = getattr(factory, "Settings", None) if isinstance(factory, type) else None
+    if isinstance(declared, type) and dataclasses.is_dataclass(declared):
+        hints = typing.get_type_hints(declared)
         out = []
-        for f in dataclasses.fields(factory.Settings):
+        for f in dataclasses.fields(declared):
             default = f.default_factory() if f.default_factory is not dataclasses.MISSING else f.default
             out.append((f.name, _type_name(hints[f.name]), repr(default)))
         return out
@@ -87,9 +89,22 @@ def cmd_agents(args: argparse.Namespace) -> int:
     return 0
 
 
+def _schema_epilog(parser: argparse.ArgumentParser) -> None:
+    """``parser``'s help ends with the decomposition schema (``modbench.core.decompose.schema_help``),
+    kept as written; its description wrapped by hand."""
+    import textwrap
+
+    from modbench.core.decompose import schema_help
+
+    parser.formatter_class = argparse.RawDescriptionHelpFormatter
+    parser.description = textwrap.fill(parser.description or "", width=100)
+    parser.epilog = schema_help()
+
+
 def _module_line(module: ModuleSpec, successor: str | None) -> str:
+    height = "" if module.subgoal_height is None else f" at {module.subgoal_height:g} m"
     line = (
-        f"{module.name}[{module.skill}]: {module.achieved} -> {module.subgoal} "
+        f"{module.name}[{module.skill}]: {module.achieved} -> {module.subgoal}{height} "
         f"(success < {module.success_threshold:g} m)"
     )
     if successor is not None:
@@ -165,19 +180,23 @@ def cmd_scenarios(args: argparse.Namespace) -> int:
 
 def add_parsers(sub: Any) -> None:
     """Add the tasks, decompositions, check, scenarios commands to the subparsers ``sub``."""
-    add_command(sub, "tasks", cmd_tasks)
+    add_plugin_argument(add_command(sub, "tasks", cmd_tasks))
 
-    add_command(sub, "agents", cmd_agents)
+    add_plugin_argument(add_command(sub, "agents", cmd_agents))
 
     p = add_command(sub, "decompositions", cmd_decompositions)
+    _schema_epilog(p)
     p.add_argument("task", nargs="?", help="a task id (default: every task)")
     p.add_argument("--file", help="a decomposition file (TOML) to check and list instead of the shipped ones")
+    add_plugin_argument(p)
 
     p = add_command(sub, "check", cmd_check)
     p.add_argument("task", help="task id, e.g. modbench/FetchPush-v0 (see 'modbench tasks')")
     p.add_argument("--seed", type=int, default=0, help="seed of the checks' episodes (default 0)")
+    add_plugin_argument(p)
 
     p = add_command(sub, "scenarios", cmd_scenarios)
     p.add_argument(
         "--file", help="a scenario file of yours (README: Scenarios of your own): list and check it"
     )
+    add_plugin_argument(p)

@@ -25,6 +25,12 @@ A decomposition file holds ``[[decomposition]]`` tables::
     handover_threshold = 0.03            # optional, metres (default 0.05)
     handback_threshold = 0.1             # optional: control returns to the previous module when the
     handback_steps = 5                   #   object stays this far from the gripper this many steps
+    subgoal_height = 0.10                # optional: above_object's height above the table (m)
+
+A ``subgoal`` or ``handover`` may also be a name registered with ``register_subgoal`` /
+``register_handover`` (re-exported here from ``modbench.core.conditions``) or a function by
+reference, ``"my_pkg.module:function"`` or ``"helpers.py:function"`` (a relative file is read from
+the decomposition file's folder); ``modbench.core.conditions`` gives the functions' signature.
 
 Names (of a decomposition, of a module) are plain names (``modbench.core.validate.is_plain_name``):
 a module's name is part of the id of the folder a repository stores it in. A module's ``skill``
@@ -48,6 +54,9 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from modbench.core.conditions import is_reference
+from modbench.core.conditions import register_handover as register_handover  # re-exported for users
+from modbench.core.conditions import register_subgoal as register_subgoal
 from modbench.core.errors import SpecError, UnknownNameError
 from modbench.core.spec import ALL_FEATURES, ARM_FEATURES, REACH_FEATURES, ModuleSpec, TaskSpec, chain_edges
 from modbench.core.validate import is_plain_name, read_toml, refuse_unknown_keys
@@ -74,6 +83,18 @@ def known_skills() -> frozenset[str]:
     return frozenset(_SKILLS)
 
 
+def unknown_skill(skill: str) -> str | None:
+    """Why ``skill`` is refused (``"unknown skill ...; known skills: ..."``), or None when it is known
+    or no skill is known yet (nothing to judge by): what a task spec given to ``register_task`` and a
+    stored module's descriptor are checked with."""
+    if not _SKILLS or skill in _SKILLS:
+        return None
+    return (
+        f"unknown skill {skill!r}; known skills: {', '.join(sorted(_SKILLS))} (a plugin registers a "
+        "skill of its own with modbench.core.decompose.register_skills before it uses it)"
+    )
+
+
 @dataclass(frozen=True)
 class Decomposition:
     """One named decomposition: modules (in graph order) and edges, for the tasks it names."""
@@ -93,7 +114,18 @@ class Decomposition:
             raise SpecError(f"{self.source}: decomposition {self.name!r}: {error}") from None
 
 
-def _module(table: Any, where: str, skills: frozenset[str]) -> ModuleSpec:
+def _located_reference(name: Any, folder: Path) -> Any:
+    """A sub-goal or hand-over naming ``file.py:function`` with a relative file: the file resolved
+    against ``folder`` (the decomposition file's); any other name unchanged."""
+    if not isinstance(name, str) or not is_reference(name):
+        return name
+    target, _, function = name.rpartition(":")
+    if not target.endswith(".py") or Path(target).is_absolute():
+        return name
+    return f"{os.path.abspath(folder / target)}:{function}"
+
+
+def _module(table: Any, where: str, skills: frozenset[str], folder: Path = Path()) -> ModuleSpec:
     if not isinstance(table, dict):
         raise SpecError(f"{where}: must be a table")
     refuse_unknown_keys(table, MODULE_KEYS, where, SpecError)
@@ -120,6 +152,9 @@ def _module(table: Any, where: str, skills: frozenset[str]) -> ModuleSpec:
         fields["features"] = tuple(features)
     else:
         raise SpecError(f"{where}.features: must be a list of feature names or a feature set name")
+    for key in ("subgoal", "handover"):
+        if key in fields:
+            fields[key] = _located_reference(fields[key], folder)
     try:
         return ModuleSpec(**fields)
     except (SpecError, TypeError) as error:
@@ -144,7 +179,8 @@ def _decomposition(table: Any, where: str, source: str, skills: frozenset[str]) 
     raw_modules = table.get("module")
     if not isinstance(raw_modules, list) or not raw_modules:
         raise SpecError(f"{where}.module: a decomposition needs at least one [[decomposition.module]]")
-    modules = tuple(_module(m, f"{where}.module[{i}]", skills) for i, m in enumerate(raw_modules))
+    folder = Path(source).parent
+    modules = tuple(_module(m, f"{where}.module[{i}]", skills, folder) for i, m in enumerate(raw_modules))
     raw_edges = table.get("edges")
     if raw_edges is None:
         edges = chain_edges(modules)
@@ -279,3 +315,57 @@ def decomposed(spec: TaskSpec, choice: str | None) -> TaskSpec:
     if choice is None or choice == spec.decomposition:
         return spec
     return resolve(spec.id, choice).apply(spec)
+
+
+def schema_help() -> str:
+    """The decomposition file's schema, every key and every built-in sub-goal and hand-over with
+    its parameters, as plain text (``modbench decompositions --help``)."""
+    from modbench.core.conditions import registered
+    from modbench.core.spec import CONDITION_FEATURES, HANDOVER_CONDITIONS, SUBGOAL_FEATURES, SUBGOAL_SOURCES
+
+    lines = [
+        "decomposition file (TOML): [[decomposition]] tables, each with",
+        "  name         a plain name, unique per task (what FILE.toml:NAME and --set decomposition= name)",
+        "  description  a string (optional)",
+        "  tasks        the task ids it applies to (a non-empty list)",
+        "  edges        [[from, to], ...] module names (optional; default: each hands over to the next)",
+        "  and its modules, in graph order, as [[decomposition.module]] tables:",
+        "  name                a plain name, unique in the decomposition (required)",
+        "  skill               a known skill: reach, push, slide, carry, lift, ... (required)",
+        f"  features            canonical features (a list) or a set: {', '.join(FEATURE_SETS)} (required)",
+        "  achieved            the 3-dim canonical feature the module moves: ee_pos or object_pos (required)",
+        "  subgoal             where achieved should go: a built-in below, a registered name or a function",
+        "  success_threshold   metres under which the module succeeded (default 0.05)",
+        "  handover            when control passes to the next module: a built-in below, a registered name",
+        "                      or a function (default subgoal_reached)",
+        "  handover_threshold  the hand-over's parameter, metres (default 0.05)",
+        "  handback_threshold  metres: control returns to the previous module once the object is farther",
+        "  handback_steps        than this from the gripper for handback_steps steps (default 5; optional)",
+        "  subgoal_height      metres: above_object's height above the table (default 0.10), also given",
+        "                        to a user's sub-goal (optional)",
+        "built-in sub-goals:",
+        *(_entry(name, text, SUBGOAL_FEATURES[name]) for name, text in SUBGOAL_SOURCES.items()),
+        "built-in hand-overs (handover_threshold is their parameter):",
+        *(_entry(name, text, CONDITION_FEATURES[name]) for name, text in HANDOVER_CONDITIONS.items()),
+    ]
+    for kind in ("subgoal", "handover"):
+        for name, c in registered(kind).items():
+            lines.append(f"  registered {kind} {name}: {c.description or '(no description)'}")
+    lines += [
+        "a user's function: subgoal = 'my_pkg.module:function' or 'helpers.py:function' (a relative file",
+        "  is read from the decomposition file's folder), or a name registered by an imported module with",
+        "  modbench.core.decompose.register_subgoal(name, fn, features=(...)) / register_handover(...).",
+        "  fn(features, module): features maps each canonical feature of the task (canonical frame, metres)",
+        "  to its (..., size) array, plus task_goal (..., 3); module is the ModuleSpec (its thresholds and",
+        "  subgoal_height). A sub-goal returns a (..., 3) array, a hand-over a (...) bool array. A function",
+        "  declares what it reads (features=..., or a 'features' attribute): a task without them is refused.",
+    ]
+    return "\n".join(lines)
+
+
+def _entry(name: str, text: str, features: tuple[str, ...]) -> str:
+    import textwrap
+
+    reads = f" (reads {', '.join(features)})" if features else ""
+    indent = " " * 25
+    return textwrap.fill(f"{text}{reads}", width=100, initial_indent=f"  {name:23}", subsequent_indent=indent)

@@ -10,6 +10,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from modbench.core.conditions import Features
+from modbench.core.errors import SpecError
 from modbench.core.features import FeatureLayout
 from modbench.core.spec import ModuleSpec, TaskSpec
 
@@ -55,9 +57,21 @@ class ModuleView:
         self._achieved = self._layout.slice(module.achieved)
         self.obs_dim = int(self._obs_idx.size)
         self.goal_dim = module.goal_dim
+        # None for the original built-ins (computed below), else a function (modbench.core.conditions)
+        self._subgoal_fn = module.subgoal_function()
+        self._handover_fn = module.handover_function()
 
     def subgoal(self, observation: np.ndarray, task_goal: np.ndarray) -> np.ndarray:
         source = self.spec.subgoal
+        if self._subgoal_fn is not None:
+            features = Features(self._layout, observation, task_goal)
+            goal = np.array(self._subgoal_fn.function(features, self.spec), dtype=np.float64)
+            if goal.shape != (*observation.shape[:-1], 3):
+                raise SpecError(
+                    f"module {self.spec.name!r}: subgoal {source!r} returned shape {goal.shape}, "
+                    f"expected {(*observation.shape[:-1], 3)}"
+                )
+            return goal
         if source == "task_goal":
             return np.array(task_goal, dtype=np.float64, copy=True)
         object_pos = np.array(self._layout.get(observation, "object_pos"), dtype=np.float64)
@@ -82,7 +96,17 @@ class ModuleView:
         return goal_distance(achieved, desired) < self.spec.success_threshold
 
     def hands_over(self, observation: np.ndarray, task_goal: np.ndarray) -> np.ndarray:
-        """Whether the module's ``handover`` condition holds (``modbench.core.spec.HANDOVER_CONDITIONS``)."""
+        """Whether the module's ``handover`` condition holds (``modbench.core.spec.HANDOVER_CONDITIONS``,
+        or a function: ``modbench.core.conditions``)."""
+        if self._handover_fn is not None:
+            features = Features(self._layout, observation, task_goal)
+            held = np.asarray(self._handover_fn.function(features, self.spec))
+            if held.shape != observation.shape[:-1]:
+                raise SpecError(
+                    f"module {self.spec.name!r}: handover {self.spec.handover!r} returned shape "
+                    f"{held.shape}, expected {observation.shape[:-1]}"
+                )
+            return held.astype(bool)
         if self.spec.handover == "object_between_fingers":
             return object_between_fingers(self._layout, observation, self.spec.handover_threshold)
         distance = goal_distance(self.achieved_goal(observation), self.subgoal(observation, task_goal))

@@ -21,7 +21,7 @@ K = TypeVar("K")  # what names a run (its folder name, its path)
 
 STOP_RULE = "stop_at_success"  # the budget key of the stop rule (``modbench.learn.agents.Budget``)
 #: The fields of a run's config.json that its key hashes (``modbench.experiments.matrix.RunSpec.key``)
-KEY_FIELDS = ("scenario", "arm", "agent", "task", "seed", "budget", "settings", "files")
+KEY_FIELDS = ("scenario", "arm", "agent", "task", "seed", "budget", "settings", "files", "plugins")
 
 
 def stopped_early(config: dict[str, Any], rows: list[dict[str, Any]]) -> bool:

@@ -13,6 +13,7 @@ import json
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
+from modbench.core.conditions import BUILTIN_HANDOVERS, BUILTIN_SUBGOALS, Condition, declare_builtins, lookup
 from modbench.core.errors import SpecError, UnknownNameError
 from modbench.core.features import CANONICAL_FEATURES, FEATURES_BY_NAME, check_feature_names
 
@@ -23,6 +24,14 @@ SUBGOAL_SOURCES: dict[str, str] = {
     "task_goal": "the task's desired goal",
     "object_pos": "the object's current position",
     "behind_object": "the point 0.06 m behind the object on the line from the goal through it",
+    **{name: c.description for name, c in BUILTIN_SUBGOALS.items()},
+}
+#: The canonical features each built-in sub-goal reads (a user's: ``modbench.core.conditions``).
+SUBGOAL_FEATURES: dict[str, tuple[str, ...]] = {
+    "task_goal": (),
+    "object_pos": ("object_pos",),
+    "behind_object": ("object_pos",),
+    **{name: c.features for name, c in BUILTIN_SUBGOALS.items()},
 }
 #: Conditions on which an active module hands control to its successor.
 HANDOVER_CONDITIONS: dict[str, str] = {
@@ -31,13 +40,20 @@ HANDOVER_CONDITIONS: dict[str, str] = {
         "the object is horizontally within half the finger span (gripper_state summed) of the "
         "gripper centre and within handover_threshold of it vertically"
     ),
+    **{name: c.description for name, c in BUILTIN_HANDOVERS.items()},
 }
 #: The canonical features each hand-over condition (and the hand-back) reads from the observation.
 CONDITION_FEATURES: dict[str, tuple[str, ...]] = {
     "subgoal_reached": (),
     "object_between_fingers": ("object_rel_pos", "gripper_state"),
     "handback": ("object_rel_pos",),
+    **{name: c.features for name, c in BUILTIN_HANDOVERS.items()},
 }
+declare_builtins("subgoal", SUBGOAL_SOURCES)
+declare_builtins("handover", HANDOVER_CONDITIONS)
+#: ``ModuleSpec`` fields left out of ``TaskSpec.modules_digest`` while at their default (None), so
+#: that the digests of the decompositions written before them stay what they were.
+DIGEST_OPTIONAL_FIELDS = ("subgoal_height",)
 
 
 @dataclass(frozen=True)
@@ -47,9 +63,12 @@ class ModuleSpec:
     name: unique within the task (``reach_object``); skill: what similarity compares across tasks
     (``reach``); features: the canonical features the module's learner observes; achieved: the
     3-dim canonical feature the module moves to its sub-goal; subgoal: a key of
-    ``SUBGOAL_SOURCES``; success_threshold: distance (m) under which the module succeeded;
+    ``SUBGOAL_SOURCES``, a registered name or a function by reference (``modbench.core.conditions``);
+    success_threshold: distance (m) under which the module succeeded;
     handover / handover_threshold: when control passes to the next module (ignored for a module
-    without successor); handback_threshold / handback_steps: if set, control returns to the
+    without successor); a key of ``HANDOVER_CONDITIONS``, a registered name or a reference;
+    subgoal_height: the height (m) above the table of ``above_object`` (default 0.10), also given
+    to a user's sub-goal; handback_threshold / handback_steps: if set, control returns to the
     module's predecessor once the object has been farther than handback_threshold (m) from the
     gripper for handback_steps consecutive steps (the manipulation module lost the object).
     """
@@ -64,29 +83,55 @@ class ModuleSpec:
     handover_threshold: float = 0.05
     handback_threshold: float | None = None
     handback_steps: int = 5
+    subgoal_height: float | None = None
 
     def __post_init__(self) -> None:
         where = f"module {self.name!r}"
         check_feature_names(self.features, where)
         if FEATURES_BY_NAME.get(self.achieved) is None or FEATURES_BY_NAME[self.achieved].size != 3:
             raise SpecError(f"{where}: achieved must be a 3-dim canonical feature, got {self.achieved!r}")
-        if self.subgoal not in SUBGOAL_SOURCES:
-            raise SpecError(f"{where}: unknown subgoal {self.subgoal!r}; known: {list(SUBGOAL_SOURCES)}")
-        if self.handover not in HANDOVER_CONDITIONS:
-            raise SpecError(
-                f"{where}: unknown handover {self.handover!r}; known: {list(HANDOVER_CONDITIONS)}"
-            )
+        if not isinstance(self.subgoal, str):
+            raise SpecError(f"{where}: subgoal must be a name, got {self.subgoal!r}")
+        if not isinstance(self.handover, str):
+            raise SpecError(f"{where}: handover must be a name, got {self.handover!r}")
+        self.subgoal_function()  # unknown names refused here, listing the choices
+        self.handover_function()
+        if self.subgoal_height is not None:
+            if isinstance(self.subgoal_height, bool) or not isinstance(self.subgoal_height, int | float):
+                raise SpecError(f"{where}: subgoal_height must be a number (m), got {self.subgoal_height!r}")
+            if self.subgoal in SUBGOAL_FEATURES and self.subgoal != "above_object":
+                raise SpecError(
+                    f"{where}: subgoal_height is read only by above_object and a user's sub-goal, "
+                    f"not by {self.subgoal!r}"
+                )
         thresholds = (self.success_threshold, self.handover_threshold, self.handback_threshold or 1.0)
         if not all(isinstance(t, int | float) and t > 0 for t in thresholds):
             raise SpecError(f"{where}: thresholds must be positive numbers")
         if not isinstance(self.handback_steps, int) or self.handback_steps < 1:
             raise SpecError(f"{where}: handback_steps must be an integer >= 1")
 
+    def subgoal_function(self) -> Condition | None:
+        """The function computing the sub-goal; None for the original built-ins (in ``core.modules``)."""
+        if self.subgoal in SUBGOAL_FEATURES and self.subgoal not in BUILTIN_SUBGOALS:
+            return None
+        where, choices = f"module {self.name!r}", list(SUBGOAL_SOURCES)
+        return lookup("subgoal", self.subgoal, BUILTIN_SUBGOALS, where, choices)
+
+    def handover_function(self) -> Condition | None:
+        """The function testing the hand-over, None for the original built-ins (``modbench.core.modules``)."""
+        if self.handover in CONDITION_FEATURES and self.handover not in BUILTIN_HANDOVERS:
+            return None
+        where, choices = f"module {self.name!r}", list(HANDOVER_CONDITIONS)
+        return lookup("handover", self.handover, BUILTIN_HANDOVERS, where, choices)
+
     @property
     def condition_features(self) -> tuple[str, ...]:
-        """Canonical features its hand-over and hand-back conditions read (beyond its own)."""
+        """Canonical features its sub-goal, hand-over and hand-back conditions read (beyond its own)."""
         back = CONDITION_FEATURES["handback"] if self.handback_threshold is not None else ()
-        return (*CONDITION_FEATURES[self.handover], *back)
+        subgoal, handover = self.subgoal_function(), self.handover_function()
+        goal = SUBGOAL_FEATURES[self.subgoal] if subgoal is None else subgoal.features
+        hand = CONDITION_FEATURES[self.handover] if handover is None else handover.features
+        return tuple(dict.fromkeys((*goal, *hand, *back)))
 
     @property
     def goal_dim(self) -> int:
@@ -164,7 +209,11 @@ class TaskSpec:
     def modules_digest(self) -> str:
         """A short sha256 of the modules and their graph (not of the decomposition's name): two runs
         compare a module only when their tasks and digests are equal."""
-        content = {"modules": [asdict(m) for m in self.modules], "edges": [list(e) for e in self.edges]}
+        modules = [
+            {k: v for k, v in asdict(m).items() if not (k in DIGEST_OPTIONAL_FIELDS and v is None)}
+            for m in self.modules
+        ]
+        content = {"modules": modules, "edges": [list(e) for e in self.edges]}
         return hashlib.sha256(json.dumps(content, sort_keys=True).encode()).hexdigest()[:DIGEST_CHARS]
 
     def module(self, name: str) -> ModuleSpec:

@@ -24,6 +24,13 @@ matrix file for its ``[settings]`` and its own ``[scenario.NAME]`` arms, the sce
 the arms of a file ``scenario_files`` names (so a scenario file and the decompositions beside it
 move together); the run is given that absolute path (``RunSpec.run_settings``). ``modbench
 train --set decomposition=my.toml`` reads it from the current folder (``train_spec``).
+
+A matrix's ``plugins`` (Python files relative to the matrix file, or dotted module names:
+``modbench.experiments.plugins``) are imported before its scenarios are read, so that its arms may
+name the agents and tasks they register. The sha256 of the plugins a run needs (those registering
+its agent, its task or a task its settings name) is part of its key (``plugins`` in the config,
+present only then: the runs of shipped agents on shipped tasks keep their keys), and the worker
+that trains it imports them again (``RunSpec.load_plugins``).
 """
 
 from __future__ import annotations
@@ -41,6 +48,7 @@ from modbench.core.files import read_regular
 from modbench.core.records import config_digest
 from modbench.core.registry import task_spec
 from modbench.core.validate import MAX_SEED, is_plain_name, read_toml, refuse_duplicates, refuse_unknown_keys
+from modbench.experiments.plugins import Plugin, load_plugins, load_recorded, serving
 from modbench.experiments.scenarios import Arm, Scenario, load_scenarios, parse_scenarios
 from modbench.experiments.store import MATRIX_FILE, is_results_folder
 from modbench.learn.agents import Budget, make_agent
@@ -48,7 +56,7 @@ from modbench.learn.agents import Budget, make_agent
 PROFILES = Path(__file__).resolve().parent / "profiles"
 MATRIX_KEYS = {
     "name", "description", "scenarios", "scenario", "scenario_files", "arms", "seeds", "budget", "arm_budget",
-    "settings", "arm_seeds", "replays",
+    "settings", "arm_seeds", "replays", "plugins",
 }  # fmt: skip
 BUDGET_KEYS = {f.name for f in dataclasses.fields(Budget)}
 #: Agent settings whose value may name a file, which a run's key then covers by its content. No
@@ -73,14 +81,27 @@ class RunSpec:
     #: setting -> its value with the file found (an absolute path): what the run is given, not
     #: part of the key (which must not depend on where the files live)
     located: dict[str, str] = field(default_factory=dict, hash=False)
+    #: plugin (as written) -> sha256 of its content, for the plugins that register the run's agent or
+    #: task (``modbench.experiments.plugins``): part of the key
+    plugins: dict[str, str] = field(default_factory=dict, hash=False)
+    #: plugin (as written) -> where the worker loads it from (a file's absolute path, or the module
+    #: name), in loading order: not part of the key
+    plugin_paths: dict[str, str] = field(default_factory=dict, hash=False)
 
     def config(self) -> dict[str, Any]:
-        """What the key hashes and ``config.json`` records: ``files`` only when a file is named."""
+        """What the key hashes and ``config.json`` records: ``files`` only when a file is named,
+        ``plugins`` only when the run's agent or task comes from a plugin."""
         return {
             "scenario": self.scenario, "arm": self.arm, "agent": self.agent, "task": self.task,
             "seed": self.seed, "budget": self.budget.record(), "settings": self.settings,
             **({"files": dict(sorted(self.files.items()))} if self.files else {}),
+            **({"plugins": dict(sorted(self.plugins.items()))} if self.plugins else {}),
         }  # fmt: skip
+
+    def load_plugins(self) -> None:
+        """Import the run's plugins (in a spawned worker, before its agent and task are made);
+        ``ModbenchError`` if one's content is no longer what the key records."""
+        load_recorded(self.plugin_paths, self.plugins, self.key)
 
     @property
     def key(self) -> str:
@@ -134,6 +155,8 @@ class Matrix:
     arm_seeds: dict[str, tuple[int, ...]] = field(default_factory=dict, hash=False)  # arm -> its own seeds
     #: results folders (absolute paths) whose runs this matrix replays: the report compares them
     replays: tuple[str, ...] = ()
+    #: the plugins the matrix names (its ``plugins`` key, then ``--plugin``), loaded
+    plugins: tuple[Plugin, ...] = ()
 
     def budget_of(self, arm: str) -> Budget:
         return self.arm_budgets.get(arm, self.budget)
@@ -153,6 +176,7 @@ class Matrix:
             for arm in arms:
                 settings = {**self.settings, **arm.settings}
                 files = self.files.get((scenario.name, arm.name), ArmFiles())
+                plugins = serving(self.plugins, arm.agent, scenario.target, settings)
                 for seed in self.seeds_of(arm.name):
                     out.append(
                         RunSpec(
@@ -165,6 +189,8 @@ class Matrix:
                             settings,
                             files.sha256,
                             files.located,
+                            {p.name: p.sha256 for p in plugins},
+                            {p.name: p.where for p in plugins},
                         )  # fmt: skip
                     )
         return out
@@ -214,6 +240,59 @@ class Matrix:
         self._refuse_unknown("scenario", names, [s.name for s in self.scenarios])
         return dataclasses.replace(self, scenarios=tuple(s for s in self.scenarios if s.name in names))
 
+    def with_settings(self, overrides: dict[str, Any], where: str = "--set") -> Matrix:
+        """The same matrix with agent settings overridden (``modbench run --set``): a key ``KEY`` is
+        set for every arm, ``ARM.KEY`` for the arm(s) of that name only (over ``KEY``); both win over
+        the arm's own settings and the matrix's ``[settings]``. They are part of the runs' settings,
+        hence of ``config.json`` and the run keys (no overrides: the same matrix, the same keys). A
+        file a ``FILE_SETTINGS`` override names is found against the current folder, as
+        ``modbench train --set`` finds it. Checked as a matrix file's settings are on load: an
+        unknown arm or setting or a bad value is one ``ModbenchError`` line naming ``where``."""
+        if not overrides:
+            return self
+        every: dict[str, Any] = {}
+        per_arm: dict[str, dict[str, Any]] = {}
+        for key, value in overrides.items():
+            named, _, setting = key.rpartition(".")  # setting names have no dots; arm names may
+            if not setting or (not named and key.startswith(".")):
+                raise ModbenchError(f"{where}: {key!r}: expected KEY=VALUE or ARM.KEY=VALUE")
+            (per_arm.setdefault(named, {}) if named else every)[setting] = value
+        runs = sorted(
+            {a.name for s in self.scenarios for a in s.arms if self.arms is None or a.name in self.arms}
+        )
+        unknown = [a for a in per_arm if a not in runs]
+        if unknown:
+            shown = ", ".join(runs)
+            raise ModbenchError(f"{where}: unknown arm(s) {unknown}; matrix {self.name} runs: {shown}")
+        files = dict(self.files)
+        scenarios = []
+        for scenario in self.scenarios:
+            arms = []
+            for arm in scenario.arms:
+                given = {**every, **per_arm.get(arm.name, {})}
+                arm_where = f"{where}: scenario {scenario.name}, arm {arm.name}"
+                found = files.get((scenario.name, arm.name), ArmFiles())
+                for setting in FILE_SETTINGS:
+                    if setting in given:
+                        checked = check_file_setting(
+                            scenario.target, setting, given[setting], Path.cwd(), arm_where
+                        )
+                        sha256 = {k: v for k, v in found.sha256.items() if k != setting}
+                        located = {k: v for k, v in found.located.items() if k != setting}
+                        if checked is not None:
+                            sha256[setting], located[setting] = checked
+                        found = ArmFiles(sha256, located)
+                if found.sha256:
+                    files[(scenario.name, arm.name)] = found
+                else:
+                    files.pop((scenario.name, arm.name), None)
+                arm = dataclasses.replace(arm, settings={**arm.settings, **given})
+                if self.arms is None or arm.name in self.arms:
+                    _check_settings(arm, self.settings, found, arm_where)
+                arms.append(arm)
+            scenarios.append(dataclasses.replace(scenario, arms=tuple(arms)))
+        return dataclasses.replace(self, scenarios=tuple(scenarios), files=files)
+
     def _refuse_unknown(self, kind: str, names: list[str], valid: list[str]) -> None:
         """One line naming those of ``names`` that are not ``valid`` (names of this matrix's ``kind``)."""
         unknown = [n for n in names if n not in valid]
@@ -250,9 +329,17 @@ def resolve_matrix_path(name_or_path: str) -> Path:
     return profile
 
 
-def train_spec(agent: str, settings: dict[str, Any], task: str, budget: Budget, seed: int) -> RunSpec:
+def train_spec(
+    agent: str,
+    settings: dict[str, Any],
+    task: str,
+    budget: Budget,
+    seed: int,
+    plugins: tuple[Plugin, ...] = (),
+) -> RunSpec:
     """The one-run matrix of ``modbench train``: scenario the task's name, arm the agent. A file a
-    setting names is read from the current folder; its content is part of the key."""
+    setting names is read from the current folder; its content is part of the key, as is that of
+    the ``plugins`` (``--plugin``, loaded) that register the agent or the task."""
     files = {}
     for setting in FILE_SETTINGS:
         value = settings.get(setting)
@@ -260,7 +347,19 @@ def train_spec(agent: str, settings: dict[str, Any], task: str, budget: Budget, 
             found = check_file_setting(task, setting, value, Path.cwd(), "train --set")
             if found is not None:
                 files[setting] = found[0]
-    return RunSpec(task.split("/")[-1], agent, agent, task, seed, budget, settings, files)
+    used = serving(plugins, agent, task, settings)
+    return RunSpec(
+        task.split("/")[-1], agent, agent, task, seed, budget, settings, files, {},
+        {p.name: p.sha256 for p in used}, {p.name: p.where for p in used},
+    )  # fmt: skip
+
+
+def with_plugins(matrix: Matrix, plugins: tuple[Plugin, ...]) -> Matrix:
+    """``matrix`` with the loaded ``plugins`` (``--plugin``) after its own; a plugin it names
+    already (the same file or module) is not added twice."""
+    known = {p.where for p in matrix.plugins}
+    added = tuple(p for p in plugins if p.where not in known)
+    return dataclasses.replace(matrix, plugins=matrix.plugins + added)
 
 
 def check_file_setting(
@@ -333,6 +432,7 @@ def matrix_from_table(data: dict[str, Any], where: str, base: Path | None = None
     line naming ``where``, the scenario, the arm and the setting."""
     refuse_unknown_keys(data, MATRIX_KEYS, where)
     base = base or Path.cwd()
+    plugins = load_plugins(data.get("plugins", []), base, f"{where}: plugins")  # before their names are used
     known = load_scenarios()
     own = _own_scenarios(data, where, base, known)
     known = {**known, **own}
@@ -422,7 +522,7 @@ def matrix_from_table(data: dict[str, Any], where: str, base: Path | None = None
     replays = _replays(data.get("replays", []), f"{where}: replays", base)
     return Matrix(
         name, description, scenarios, tuple(seeds), budget, arms, settings, arm_budgets,
-        files, arm_seeds, replays,
+        files, arm_seeds, replays, plugins,
     )  # fmt: skip
 
 

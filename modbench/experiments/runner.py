@@ -59,6 +59,7 @@ from modbench.experiments.store import (
     write_failed_run,
     write_finished_run,
 )
+from modbench.experiments.tensorboard import TENSORBOARD_DIR, epoch_scalars
 from modbench.experiments.workers import (
     BACKENDS,
     StopSignals,
@@ -119,7 +120,7 @@ RUN_CHECKPOINT = ".checkpoint"
 
 
 def run_one(
-    spec: RunSpec, run_dir: Path, on_epoch: OnEpoch | None = None, **config: Any
+    spec: RunSpec, run_dir: Path, on_epoch: OnEpoch | None = None, *, tensorboard: bool = False, **config: Any
 ) -> list[dict[str, Any]]:
     """Train one run into ``run_dir`` (``modbench train``) as the runner writes a matrix's runs:
     ``DONE`` last, ``log.txt``, the folder locked while it trains and a checkpoint after every epoch
@@ -131,7 +132,8 @@ def run_one(
     refused with ``ModbenchError``, as is a setting the agent refuses (nothing is written then).
     A folder inside a results folder (its parent holds ``matrix.json`` or ``.lock``) is written
     only while that results folder's lock is held too: refused while ``modbench run`` (or another
-    command) holds it. A run that crashes leaves ``error.txt`` and raises."""
+    command) holds it. A run that crashes leaves ``error.txt`` and raises. With ``tensorboard``, each
+    evaluation's scalars go to ``run_dir/tensorboard/`` as it trains (not part of the config)."""
     if run_dir.exists() and not run_dir.is_dir():
         raise ModbenchError(f"{run_dir}: exists and is not a folder; pass another --out")
     expected = json.loads(json.dumps({**spec.config(), **config}))
@@ -141,7 +143,7 @@ def run_one(
         with contextlib.ExitStack() as stack:
             if (parent / MATRIX_FILE).exists() or os.path.lexists(parent / LOCK_FILE):
                 stack.enter_context(locked_results(parent))  # a run of a results folder: one writer
-            return _run_one_locked(spec, run_dir, on_epoch, expected)
+            return _run_one_locked(spec, run_dir, on_epoch, expected, tensorboard)
     except ModbenchError:
         if created:  # refused before any epoch was trained: no folder left behind
             _remove_untrained(run_dir)
@@ -174,7 +176,11 @@ def _refuse_another_configuration(run_dir: Path, what: str, recorded: Any, expec
 
 
 def _run_one_locked(
-    spec: RunSpec, run_dir: Path, on_epoch: OnEpoch | None, expected: dict[str, Any]
+    spec: RunSpec,
+    run_dir: Path,
+    on_epoch: OnEpoch | None,
+    expected: dict[str, Any],
+    tensorboard: bool = False,
 ) -> list[dict[str, Any]]:
     from modbench.learn.checkpoint import (  # torch-heavy: imported when a run trains
         POLICY,
@@ -192,7 +198,7 @@ def _run_one_locked(
                 ) from None
             _refuse_another_configuration(run_dir, "a finished run", recorded, expected)
             return rows
-        ours = {LOCK_FILE, RUN_CHECKPOINT, CORRUPT_DIR, ERROR_FILE, CONFIG_FILE, LOG_FILE}
+        ours = {LOCK_FILE, RUN_CHECKPOINT, CORRUPT_DIR, ERROR_FILE, CONFIG_FILE, LOG_FILE, TENSORBOARD_DIR}
         others = sorted(p.name for p in run_dir.iterdir() if p.name not in ours)
         others = [name for name in others if not name.startswith(f"{RUN_CHECKPOINT}.")]  # .old, .tmp
         if others:
@@ -216,7 +222,8 @@ def _run_one_locked(
             )
         log_text = io.StringIO()
         try:
-            result = train_run(spec, checkpoint, log_text, on_epoch, aside=run_dir)
+            with epoch_scalars(run_dir / TENSORBOARD_DIR if tensorboard else None, on_epoch) as hook:
+                result = train_run(spec, checkpoint, log_text, hook, aside=run_dir)
         except ModbenchError:
             raise
         except Exception as error:
@@ -307,18 +314,47 @@ class PlannedRun:
     status: str  # "finished", "resumes after epoch N" or "to run"
     resolved_settings: dict[str, Any]
     estimate_s: float | None  # CPU seconds still to spend (None: nothing measured to estimate from)
+    #: where the estimate's seconds per env step come from: one of ``ESTIMATE_SOURCES``
+    estimate_from: str = ""
+
+
+#: The sources of a dry run's CPU estimate, the first that knows the run's agent and task.
+ESTIMATE_SOURCES = {
+    "results": "the finished runs of the same agent and task in the results folder",
+    "campaign": "the thesis campaign's runs of the same agent and task (modbench/experiments/"
+    "cpu_estimates.json, made by python tools/cpu_estimates.py; seconds of the campaign's machine)",
+    "probe": "a probe timed here: one training cycle of the run's agent on its task (source pre-training "
+    "cut to a cycle per source and not counted)",
+}
+#: The per-task, per-agent table of the committed campaign runs' seconds (``tools/cpu_estimates.py``).
+CPU_ESTIMATES = Path(__file__).resolve().parent / "cpu_estimates.json"
 
 
 def plan(matrix: Matrix, results: Path) -> list[PlannedRun]:
     """The runs of ``matrix`` in the order they would start, what is already done of each in
     ``results``, the settings each agent resolves, and an estimate of the CPU seconds each still
-    costs: its remaining env steps at the seconds per env step that the finished runs of the same
-    agent and task in ``results`` took (evaluations included). Reads only: nothing is moved or written."""
+    costs: its remaining env steps at the seconds per env step of, first found, the finished runs of
+    the same agent and task in ``results`` (evaluations included), the committed campaign's runs of
+    that agent and task (``CPU_ESTIMATES``), or a probe of one training cycle here
+    (``ESTIMATE_SOURCES``). Reads only: nothing is moved or written.
+
+    First, every arm's transfer sources and module repository are checked (``Agent.check_sources``):
+    one that training could not load is refused with one ``ModbenchError`` line naming the
+    scenario, the arm and the bad id, with the stored ones."""
     from modbench.core.registry import task_spec
     from modbench.learn.agents import make_agent
     from modbench.learn.checkpoint import checkpoint_epoch, checkpoint_problem
 
-    rates = _seconds_per_env_step(results)
+    checked = set()
+    for spec in matrix.runs():  # before anything else: a misspelt source is one line, not a failed run
+        if (spec.scenario, spec.arm) not in checked:
+            checked.add((spec.scenario, spec.arm))
+            try:
+                make_agent(spec.agent, **spec.run_settings).check_sources(spec.task)
+            except ModbenchError as error:
+                raise ModbenchError(f"scenario {spec.scenario}, arm {spec.arm}: {error}") from None
+    rates = {(*key, "results"): rate for key, rate in _seconds_per_env_step(results).items()}
+    campaign = _campaign_seconds_per_env_step()
     corrupt = corrupted_runs(matrix.runs(), results)
     planned = []
     for spec in sorted(matrix.runs(), key=lambda s: s.seed):
@@ -340,12 +376,74 @@ def plan(matrix: Matrix, results: Path) -> list[PlannedRun]:
         steps_per_epoch = (
             spec.budget.cycles * spec.budget.episodes_per_cycle * task_spec(spec.task).max_episode_steps
         )
-        rate = rates.get((spec.agent, spec.task))
         remaining = (spec.budget.epochs - done_epochs) * steps_per_epoch
-        estimate = None if rate is None else rate * remaining
+        rate, source = None, ""
+        if remaining > 0:
+            rate, source = _rate(spec, rates, campaign, steps_per_epoch)
+        estimate = 0.0 if rate is None else rate * remaining
         resolved = make_agent(spec.agent, **spec.run_settings).settings()
-        planned.append(PlannedRun(spec, status, resolved, estimate))
+        planned.append(PlannedRun(spec, status, resolved, estimate, source))
     return planned
+
+
+def _rate(
+    spec: RunSpec,
+    rates: dict[tuple[str, str, str], float],
+    campaign: dict[tuple[str, str], float],
+    steps_per_epoch: int,
+) -> tuple[float, str]:
+    """The seconds per env step to estimate ``spec`` from, and its source (``ESTIMATE_SOURCES``);
+    a probe's rate is kept in ``rates`` for the other runs of the same agent, task and budget."""
+    if (found := rates.get((spec.agent, spec.task, "results"))) is not None:
+        return found, "results"
+    if (found := campaign.get((spec.agent, spec.task))) is not None:
+        return found, "campaign"
+    key = (spec.agent, spec.task, f"probe {json.dumps(spec.budget.record(), sort_keys=True)}")
+    if key not in rates:
+        rates[key] = _probe_seconds_per_env_step(spec, steps_per_epoch)
+    return rates[key], "probe"
+
+
+def _campaign_seconds_per_env_step() -> dict[tuple[str, str], float]:
+    """(agent, task) -> seconds per env step of the committed campaign's runs (``CPU_ESTIMATES``)."""
+    data = read_json(CPU_ESTIMATES)
+    table = data.get("estimates", {}) if isinstance(data, dict) else {}
+    return {
+        (agent, task): float(entry["seconds_per_env_step"])
+        for task, agents in table.items()
+        for agent, entry in agents.items()
+    }
+
+
+def _probe_seconds_per_env_step(spec: RunSpec, steps_per_epoch: int) -> float:
+    """Wall seconds per env step of ``spec``'s epochs, timed here: its agent (with its settings, but
+    writing no modules: no ``save_to``; a transfer baseline's source pre-training cut to one cycle
+    per source) trains one epoch of one cycle of the run's episodes and updates, one test episode
+    per evaluation, on one torch thread; an epoch of the run's budget is then its cycles at the
+    probe's cycle time and its test episodes at the probe's test episode time. Nothing is written."""
+    import torch
+
+    from modbench.learn.agents import Budget, make_agent
+
+    settings = {k: v for k, v in spec.run_settings.items() if k != "save_to"}
+    resolved = make_agent(spec.agent, **settings).settings()
+    if "pretrain_epochs" in resolved:  # the transfer baselines (modbench.baselines.pretraining)
+        settings.update(pretrain_epochs=1, pretrain_cycles=max(1, len(resolved.get("sources") or [])))
+    budget = spec.budget
+    probe = Budget(
+        epochs=1, cycles=1, rollouts_per_cycle=budget.rollouts_per_cycle,
+        updates_per_cycle=budget.updates_per_cycle, test_episodes=1,
+        workers_equivalent=budget.workers_equivalent,
+    )  # fmt: skip
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)  # as a worker trains
+    try:
+        curve = make_agent(spec.agent, **settings).train(spec.task, probe, spec.seed)
+    finally:
+        torch.set_num_threads(threads)
+    episode = curve[0].wall_s  # the evaluation before training: one test episode
+    cycle = max(curve[-1].wall_s - 2 * episode, 0.0)
+    return (budget.cycles * cycle + budget.test_episodes * episode) / max(steps_per_epoch, 1)
 
 
 def _seconds_per_env_step(results: Path) -> dict[tuple[str, str], float]:
@@ -373,9 +471,12 @@ def run_matrix(
     address: str | None = None,
     on_progress: Callable[[dict[str, int]], None] | None = None,
     on_start: Callable[[], None] | None = None,
+    tensorboard: bool = False,
 ) -> MatrixReport:
     """Run the unfinished runs of ``matrix``; ``on_progress`` gets, every few seconds, the last
     checkpointed epoch of each run in progress (read from its checkpoint: no messages needed).
+    With ``tensorboard``, the workers write each evaluation's scalars into ``RUN/tensorboard/``
+    (``modbench.experiments.tensorboard``) as they train.
 
     Holds the results folder's lock throughout (``ModbenchError`` if another process holds it:
     then nothing is written and ``on_start`` is not called; it is called once the lock is held).
@@ -386,7 +487,9 @@ def run_matrix(
     with locked_results(results), StopSignals().installed() as stop:
         if on_start is not None:
             on_start()
-        report = _run_locked(matrix, results, workers, on_finish, backend, address, on_progress, stop)
+        report = _run_locked(
+            matrix, results, workers, on_finish, backend, address, on_progress, stop, tensorboard
+        )
         if stop.signum is not None:
             raise MatrixInterrupted(stop.signum, report, _resumable(matrix, results, report))
         return report
@@ -410,6 +513,7 @@ def _run_locked(
     address: str | None,
     on_progress: Callable[[dict[str, int]], None] | None,
     stop: StopSignals,
+    tensorboard: bool = False,
 ) -> MatrixReport:
     """``run_matrix``'s work, with the folder locked; returns early (what is written is written)
     once ``stop()`` is true."""
@@ -425,9 +529,9 @@ def _run_locked(
         return report
     checkpoints = results / CHECKPOINTS
     if backend == "local":
-        outcomes = local_results(todo, checkpoints, workers, stop)
+        outcomes = local_results(todo, checkpoints, workers, stop, tensorboard)
     else:
-        outcomes = ray_results(todo, checkpoints, workers, address, stop)
+        outcomes = ray_results(todo, checkpoints, workers, address, stop, tensorboard)
     unfinished = {spec.key for spec in todo}
     with closing(outcomes):  # an error while writing stops the workers before the lock goes
         for outcome in outcomes:  # the driver is the only writer of the store

@@ -136,13 +136,19 @@ def _end_with_the_driver(driver: int) -> None:
         os._exit(1)
 
 
-def execute(spec: RunSpec, checkpoint: Path | None = None, aside: Path | None = None) -> dict[str, Any]:
+def execute(
+    spec: RunSpec, checkpoint: Path | None = None, aside: Path | None = None, tensorboard: Path | None = None
+) -> dict[str, Any]:
     """Train one run (in a worker), resuming from ``checkpoint`` if one is there (``aside``: the
     folder whose ``.corrupt/`` takes a checkpoint that does not match the run, see
-    ``train_run``); returns what the driver writes, or the error."""
+    ``train_run``); returns what the driver writes, or the error. With ``tensorboard`` (a folder),
+    each evaluation's scalars are written there as the run trains (``epoch_scalars``)."""
+    from modbench.experiments.tensorboard import epoch_scalars
+
     log_text = io.StringIO()
     try:
-        return train_run(spec, checkpoint, log_text, aside=aside)
+        with epoch_scalars(tensorboard) as on_epoch:
+            return train_run(spec, checkpoint, log_text, on_epoch, aside=aside)
     except Exception as error:  # noqa: BLE001 - a failed run is recorded, the matrix goes on
         return {
             "error": f"{type(error).__name__}: {error}\n\n{traceback.format_exc()}",
@@ -207,6 +213,7 @@ def train_run(
     try:
         log.info("run %s: agent %s on %s, seed %d", spec.key, spec.agent, spec.task, spec.seed)
         spec.refuse_changed_files()  # the content its key records, or nothing
+        spec.load_plugins()  # a spawned worker imports the plugins the run's agent and task come from
         agent = make_agent(spec.agent, **spec.run_settings)
         resumed = None
         if checkpoint is not None:
@@ -232,16 +239,35 @@ def train_run(
             "rows": [p.row() for p in curve],
             "run_info": agent.run_info(),
             "resolved_settings": agent.settings(),
-            "provenance": provenance(),
+            "provenance": {**provenance(), **_plugin_provenance(spec)},
         }
     finally:
         root.removeHandler(handler)
         root.setLevel(level)
 
 
-def execute_on_ray(spec: RunSpec, checkpoint: Path, aside: Path | None = None) -> dict[str, Any]:
+def _plugin_provenance(spec: RunSpec) -> dict[str, Any]:
+    """What ``provenance.json`` records of the run's plugins (none: nothing): each one's name as
+    written, where it was loaded from and the sha256 of its content."""
+    if not spec.plugins:
+        return {}
+    recorded = {n: {"where": spec.plugin_paths[n], "sha256": d} for n, d in sorted(spec.plugins.items())}
+    return {"plugins": recorded}
+
+
+def execute_on_ray(
+    spec: RunSpec, checkpoint: Path, aside: Path | None = None, tensorboard: Path | None = None
+) -> dict[str, Any]:
     setup_worker()  # Ray's workers keep Ray's signal handling
-    return execute(spec, checkpoint, aside)
+    return execute(spec, checkpoint, aside, tensorboard)
+
+
+def tensorboard_folder(checkpoints: Path, spec: RunSpec, tensorboard: bool) -> Path | None:
+    """Where a matrix run's TensorBoard scalars go (``--tensorboard``): ``RUN/tensorboard/`` in the
+    results folder (the parent of ``checkpoints``); None without ``tensorboard``."""
+    from modbench.experiments.tensorboard import TENSORBOARD_DIR
+
+    return checkpoints.parent / spec.key / TENSORBOARD_DIR if tensorboard else None
 
 
 Outcome = tuple[RunSpec, dict[str, Any]] | None  # None: nothing finished within PROGRESS_SECONDS
@@ -279,7 +305,7 @@ def _stop_pool(pool: ProcessPoolExecutor) -> None:
 
 
 def local_results(
-    todo: list[RunSpec], checkpoints: Path, workers: int, stop: Callable[[], bool]
+    todo: list[RunSpec], checkpoints: Path, workers: int, stop: Callable[[], bool], tensorboard: bool = False
 ) -> Generator[Outcome, None, None]:
     """Process pool, one torch thread per worker (spawned: no state shared with the driver).
 
@@ -296,7 +322,13 @@ def local_results(
         if not stop():
             with _sigint_blocked():  # the workers start here: see _sigint_blocked
                 futures = {
-                    pool.submit(execute, spec, checkpoints / spec.key, checkpoints.parent): spec
+                    pool.submit(
+                        execute,
+                        spec,
+                        checkpoints / spec.key,
+                        checkpoints.parent,
+                        tensorboard_folder(checkpoints, spec, tensorboard),
+                    ): spec
                     for spec in todo
                 }
         pending = set(futures)
@@ -323,7 +355,12 @@ def local_results(
 
 
 def ray_results(
-    todo: list[RunSpec], checkpoints: Path, workers: int, address: str | None, stop: StopSignals
+    todo: list[RunSpec],
+    checkpoints: Path,
+    workers: int,
+    address: str | None,
+    stop: StopSignals,
+    tensorboard: bool = False,
 ) -> Generator[Outcome, None, None]:
     """Ray tasks of one CPU each, on a local Ray instance (``workers`` CPUs) or the cluster at ``address``.
 
@@ -357,7 +394,15 @@ def ray_results(
     try:
         remote = ray.remote(num_cpus=1)(execute_on_ray)
         if not stop():
-            pending = {remote.remote(spec, checkpoints / spec.key, checkpoints.parent): spec for spec in todo}
+            pending = {
+                remote.remote(
+                    spec,
+                    checkpoints / spec.key,
+                    checkpoints.parent,
+                    tensorboard_folder(checkpoints, spec, tensorboard),
+                ): spec
+                for spec in todo
+            }
         shown = time.monotonic()
         while pending and not stop():
             ready, _ = ray.wait(list(pending), num_returns=1, timeout=POLL_SECONDS)

@@ -158,6 +158,17 @@ class Agent:
         """Samples per update under ``budget``."""
         raise NotImplementedError
 
+    def check_sources(self, task_id: str) -> None:
+        """Refuse (``ModbenchError``, one line) the transfer sources or module repository this agent's
+        settings name that training on ``task_id`` could not load, before anything trains
+        (``modbench run --dry-run``). An agent that loads none has nothing to check."""
+
+    def plan_notes(self, task_id: str) -> list[str]:
+        """Lines ``modbench run --dry-run`` prints of this agent's run on ``task_id`` beyond its
+        settings: what a default it was not given decides (M-DDPG: the module a transfer it was not
+        told copies). Cheap: nothing is built or trained."""
+        return []
+
     def train(
         self,
         task_id: str,

@@ -26,6 +26,7 @@ can be written back to a repository (``save_to``).
 
 from __future__ import annotations
 
+import logging
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -59,6 +60,7 @@ from modbench.mddpg.similarity import SCORING_VERSION, Match, rank, shipped_rela
 
 TRANSFER_MODES = ("none", "hard", "soft")
 SOFT_METHODS = ("distill", "average")
+log = logging.getLogger(__name__)
 
 
 class ModularController:
@@ -159,6 +161,8 @@ class MDDPGAgent(LearnerAgent):
         super().__init__(device, **settings)
         self.choices: list[TransferChoice] = []
         self.source_steps: dict[str, int] = {}  # repository id -> env steps it was trained with
+        #: whether the settings name ``transfer``; if not, the default (hard) copy is said (``plan_notes``)
+        self.transfer_set = "transfer" in settings
 
     def run_info(self) -> dict[str, Any]:
         """How each module was initialized (with the similarity of its source and the scoring
@@ -184,12 +188,33 @@ class MDDPGAgent(LearnerAgent):
             )
         return ModuleRepository(self.own.repo or SHIPPED)
 
-    def _initialize(self, spec: TaskSpec, views: list[ModuleView], learners: list[DDPGLearner]) -> None:
+    def check_sources(self, task_id: str) -> None:
+        """Refuse (one line) what training on ``task_id`` would stop on as it starts: a ``repo`` that is
+        not a folder, ``sources`` naming a module the task (as decomposed) lacks, or a stored module
+        (``task:module``) that the repository it uses (``repo``, else the shipped one) does not hold
+        among other tasks' modules (a task never transfers from itself); the message lists the stored ones."""
+        spec = decomposed(task_spec(task_id), self.own.decomposition)
+        self._refuse_unknown_sources(spec)
+        if self.own.repo is None and not self.own.sources:
+            return
+        repository = self.repository()
+        stored = sorted({d.ref for d in repository.descriptors() if d.task != spec.id})
+        for name, ref in sorted(self.own.sources.items()):
+            if ref not in stored:
+                raise RepositoryError(
+                    f"mddpg: sources: no stored module {ref!r} for {name!r} in {repository.root}; "
+                    f"stored: {', '.join(stored) or 'none'}"
+                )
+
+    def _refuse_unknown_sources(self, spec: TaskSpec) -> None:
         unknown = sorted(set(self.own.sources) - set(spec.module_names))
         if unknown:
             raise ModbenchError(
                 f"mddpg: sources name unknown module(s) {unknown} of {spec.id}: {list(spec.module_names)}"
             )
+
+    def _initialize(self, spec: TaskSpec, views: list[ModuleView], learners: list[DDPGLearner]) -> None:
+        self._refuse_unknown_sources(spec)
         self.choices = []
         needs_repo = self.own.transfer != "none" or self.own.sources
         repository = self.repository() if needs_repo else None
@@ -227,6 +252,8 @@ class MDDPGAgent(LearnerAgent):
                 name, "source", ((best.descriptor.id, 1.0),), best.score, skipped, SCORING_VERSION
             )
         usable = [m for m in matches if m.compatible or self.forced(name)]
+        if not self.transfer_set:  # the run's log.txt says what the default did (as the dry run does)
+            log.info("%s", self.default_transfer_note(name, usable[0] if usable else None, repository.root))
         if not usable:
             return TransferChoice(name, "none")
         chosen = usable[:1] if self.own.transfer == "hard" else usable[: self.own.soft_k]
@@ -239,6 +266,38 @@ class MDDPGAgent(LearnerAgent):
             else f"soft-{self.own.soft_method}"
         )
         return TransferChoice(name, mode, ids, chosen[0].score, skipped, SCORING_VERSION)
+
+    def plan_notes(self, task_id: str) -> list[str]:
+        """With ``transfer`` not set: for each module ``sources`` does not name, the stored module the
+        default (hard) transfer copies into it, or that it finds none; ranked by the descriptors
+        alone (``similarity.rank``: no probe, no environment built), as training ranks them."""
+        if self.transfer_set:
+            return []
+        spec = decomposed(task_spec(task_id), self.own.decomposition)
+        repository = self.repository()
+        stored = repository.descriptors()
+        notes = []
+        for view in Composer(spec).views:
+            name = view.spec.name
+            if name in self.own.sources:
+                continue
+            matches = rank(spec, view.spec, view.obs_dim, self.config.hidden, stored)
+            usable = [m for m in matches if m.compatible or self.forced(name)]
+            notes.append(self.default_transfer_note(name, usable[0] if usable else None, repository.root))
+        return notes
+
+    @staticmethod
+    def default_transfer_note(module: str, best: Match | None, root: Path) -> str:
+        """What the default transfer does to ``module``: copy ``best``, or nothing (None)."""
+        if best is None:
+            return (
+                f"transfer not set: hard transfer finds no compatible stored module for {module} in "
+                f"{root}: it starts from scratch"
+            )
+        return (
+            f"transfer not set: hard transfer copies {best.descriptor.ref} ({best.descriptor.id}) into "
+            f"{module} (similarity {best.score:.2f})"
+        )
 
     def forced(self, module: str) -> bool:
         """Whether ``force`` applies to ``module``: ``force = true`` (every module) or a list naming it."""

@@ -20,6 +20,7 @@ import numpy as np
 from safetensors import SafetensorError
 from safetensors.numpy import load_file, save_file
 
+from modbench.core.decompose import unknown_skill
 from modbench.core.errors import ModbenchError
 from modbench.core.files import write_json
 from modbench.core.validate import check_dataclass, is_plain_name
@@ -87,9 +88,12 @@ class ModuleDescriptor:
         try:
             descriptor = cls(**data)
             check_dataclass(descriptor, "field", skip=("final_success",))  # checked above: it may be NaN
-            return descriptor
         except (TypeError, ModbenchError) as error:
             raise RepositoryError(f"{where}: malformed descriptor ({error})") from None
+        problem = unknown_skill(descriptor.skill)  # a misspelt skill would score 0 against every module
+        if problem is not None:
+            raise RepositoryError(f"{where}: skill: {problem}")
+        return descriptor
 
 
 def module_id(task: str, module: str, seed: int) -> str:
