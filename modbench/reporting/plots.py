@@ -10,8 +10,8 @@ import numpy as np
 
 from modbench.analysis.metrics import THRESHOLD
 from modbench.analysis.replay import NO_ORIGINAL, ReplayRow
-from modbench.analysis.results import ResultSet
-from modbench.analysis.rows import Aggregate, curve_band
+from modbench.analysis.results import TASK, ResultSet
+from modbench.analysis.rows import Aggregate, MetricRow, curve_band
 from modbench.analysis.stats import interval_label
 
 REFERENCE_STYLE = {"linestyle": "--"}
@@ -77,18 +77,63 @@ def scenario_curves(results: ResultSet, scenario: str, arms: list[str], floor: f
     panels: list[tuple[Any, str]] = [("task", f"{info.target.split('/')[-1]}: task success")]
     for mid in modules:
         panels.append((mid, f"module {mid[2]}" + (f" ({decompositions[mid]})" if mid[2] in shared else "")))
-    fig, axes = plt.subplots(1, len(panels), figsize=(3.5 * len(panels), 3.0), squeeze=False, sharey=True)
-    for ax, (quantity, title) in zip(axes[0], panels, strict=True):
+    # the task panel large, the modules as small multiples beside it (two rows); the legend below the axes
+    modules_shown = len(panels) - 1
+    columns = -(-modules_shown // 2)
+    fig = plt.figure(figsize=(6.0 + 2.4 * columns, 3.3))
+    grid = fig.add_gridspec(2, 1 + columns, width_ratios=[2.6] + [1] * columns, wspace=0.18, hspace=0.55)
+    axes = [fig.add_subplot(grid[:, 0])]
+    axes += [fig.add_subplot(grid[i % 2, 1 + i // 2]) for i in range(modules_shown)]
+    for ax, (quantity, title) in zip(axes, panels, strict=True):
         for name, arm in curves.items():
             if quantity == "task" or (quantity[2] in arm.modules and arm.module_id(quantity[2]) == quantity):
                 values = arm.success if quantity == "task" else arm.modules[quantity[2]]
                 _band(ax, arm.env_steps, values, name, colors[name], name == info.reference, arm.own_points())
-        ax.axhline(THRESHOLD, color="grey", linewidth=0.8, linestyle=":")
+        ax.axhline(THRESHOLD, color="grey", linewidth=0.8, linestyle=":", label=f"{THRESHOLD:.0%}")
         if quantity == "task" and floor is not None:
             ax.axhline(floor, label=f"floor {floor:.3f} (solved at reset)", **FLOOR_STYLE)
-        ax.set(title=title, xlabel="env steps", ylim=(-0.03, 1.03))
-    axes[0][0].set_ylabel("test success rate")
-    axes[0][0].legend(loc="best", fontsize=7)
+        ax.set(title=title, ylim=(-0.03, 1.03))
+        ax.xaxis.set_major_formatter(lambda v, _: f"{v / 1000:.0f}k")
+        if quantity == "task":
+            ax.set_xlabel("env steps")
+        else:
+            ax.title.set_fontsize(8)
+            ax.tick_params(labelsize=7)
+    axes[0].set_ylabel("test success rate")
+    handles, labels = axes[0].get_legend_handles_labels()
+    fig.legend(
+        handles, labels, loc="upper center", bbox_to_anchor=(0.5, 0.0), ncol=3, fontsize=7, frameon=False
+    )
+    return png_data_uri(fig)
+
+
+def reduction_forest(rows: list[MetricRow], scenario: str) -> str | None:
+    """The reductions in epochs to the threshold of a scenario's comparisons (against the reference,
+    the twins and the declared pairs), task success: each a point with its interval over seeds;
+    a censoring bound is an open marker with an arrow-side note, an undefined one is left out."""
+    shown = [
+        r for r in rows
+        if r.scenario == scenario and r.quantity == TASK and r.metric.startswith("ttt_reduction")
+        and np.isfinite(r.value)
+    ]  # fmt: skip
+    if not shown:
+        return None
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(6.0, 0.32 * len(shown) + 0.9))
+    for y, row in enumerate(reversed(shown)):
+        bound = row.note.startswith("a censoring bound")
+        low = row.low if np.isfinite(row.low) else row.value
+        high = row.high if np.isfinite(row.high) else row.value
+        ax.plot([low, high], [y, y], color="tab:blue", linewidth=2)
+        ax.plot(row.value, y, "o", color="tab:blue", markerfacecolor="white" if bound else "tab:blue")
+        if bound:
+            ax.annotate("at least" if "at least" in row.note else "at most", (row.value, y),
+                        xytext=(6, 4), textcoords="offset points", fontsize=7, color="0.35")  # fmt: skip
+    ax.set_yticks(range(len(shown)), [f"{r.arm} vs {r.against}" for r in reversed(shown)], fontsize=7)
+    ax.tick_params(axis="x", labelsize=7)
+    ax.axvline(0, color="black", linewidth=0.8)
+    ax.xaxis.set_major_formatter(lambda v, _: f"{v:.0%}")
+    ax.set_xlabel(f"reduction in epochs to {THRESHOLD:.0%} (open: a censoring bound)", fontsize=8)
     fig.tight_layout()
     return png_data_uri(fig)
 

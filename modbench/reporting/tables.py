@@ -143,7 +143,99 @@ def metric_tables(results: ResultSet, rows: list[MetricRow], scenario: ScenarioI
                 pair_metrics = [f"{m}{pair_suffix(against)}" for m in comparisons]
                 if any(m in by_metric for m in pair_metrics):
                     pairs.append(_table_row(results, arm, quantity, by_metric, pair_metrics, twin=against))
-    return {"own": own, "reference": reference, "twin": twin, "pairs": pairs, "unmatched": unmatched}
+    tables = {"own": own, "reference": reference, "twin": twin, "pairs": pairs}
+    return {**tables, "footnotes": {name: footnote(table) for name, table in tables.items()},
+            "unmatched": unmatched}  # fmt: skip
+
+
+HEADLINE_COLUMNS = (
+    "Arm", "Seeds", f"Task success (mean of its last {metrics.TTT_WINDOW} evaluations)",
+    f"Epochs to {_AT}", "Reduction vs the reference", "Reduction vs its twin",
+    "Decision over seeds (vs the reference and the twin)",
+)  # fmt: skip
+
+
+def headline(
+    results: ResultSet, rows: list[MetricRow], decisions: list[DecisionRow], scenario: ScenarioInfo
+) -> dict[str, Any]:
+    """The few numbers a reader comes for, one row per arm (``HEADLINE_COLUMNS``): each cell its
+    value, interval and mark; the marks' notes once, beneath (``footnote``)."""
+    table = []
+    for arm_name, _ in scenario.arms:
+        arm = results.arm(scenario.name, arm_name)
+        if arm is None:
+            continue
+        twin = scenario.twins.get(arm_name)
+        cells = [
+            _cell(find_row(rows, scenario.name, arm_name, TASK, metric))
+            for metric in ("asymptotic", "ttt_epochs", "ttt_reduction", f"ttt_reduction{TWIN_SUFFIX}")
+        ]
+        if arm_name == scenario.reference:
+            cells[2] = {"value": "(the reference)", "interval": "", "note": ""}
+        pairs = [d for d in decisions if d.scenario == scenario.name and d.first == arm_name
+                 and d.second in (scenario.reference, twin)]  # fmt: skip
+        states = [d.verdict if d.status == "decided" else "continue" for d in pairs]
+        if len(set(states)) == 1:
+            decided = states[0] if len(pairs) > 1 else f"{states[0]} vs {pairs[0].second}"
+        else:
+            decided = "; ".join(f"{state} vs {d.second}" for state, d in zip(states, pairs, strict=True))
+        seeds = f"{len(arm.seeds)}/{len(results.expected_seeds) or len(arm.seeds)}"
+        table.append(
+            {
+                "arm": arm_name,
+                "reference": arm_name == scenario.reference,
+                "seeds": seeds,
+                "cells": cells,
+                "decision": decided or "—",
+            }  # fmt: skip
+        )
+    return {"rows": table, "footnotes": footnote(table)}
+
+
+def scenario_claims(claims: list[Claim], scenario: ScenarioInfo) -> list[Claim]:
+    """The thesis claims about the thesis scenario that ``scenario`` stands for ("Scenario N ...")."""
+    if scenario.thesis is None:
+        return []
+    return [c for c in claims if c.claim.startswith(f"Scenario {scenario.thesis.scenario}")]
+
+
+def protocol(results: ResultSet, scenario: str, arms: list[str]) -> str:
+    """The scenario's protocol in a few words: the thesis-epoch shape, test episodes, stop rule, caps."""
+    budget = results.budget
+    caps = sorted({int(arm.epochs[-1]) for a in arms if (arm := results.arm(scenario, a)) is not None})
+    parts = [
+        f"{budget.get('cycles', '?')} cycles x {budget.get('rollouts_per_cycle', '?')} episodes x "
+        f"{budget.get('updates_per_cycle', '?')} updates an epoch",
+        f"{budget.get('test_episodes', '?')} test episodes an evaluation",
+    ]
+    if budget.get("stop_at_success") is not None:
+        window = budget.get("stop_window", metrics.TTT_WINDOW)
+        parts.append(f"stop at a mean of {window} evaluations >= {budget['stop_at_success']:.0%}")
+    parts.append(f"cap{'s' if len(caps) > 1 else ''} {', '.join(map(str, caps))} epochs")
+    return "; ".join(parts)
+
+
+def interval_kinds(rows: list[MetricRow], scenario: str) -> str:
+    """The kinds of interval the scenario's task rows carry ("range (n=3)", ...), once each."""
+    kinds = dict.fromkeys(r.interval_label for r in rows if r.scenario == scenario and r.quantity == TASK)
+    return ", ".join(k for k in kinds if k) or NO_INTERVAL
+
+
+MARKS = "abcdefghijklmnopqrstuvwxyz"
+
+
+def footnote(table: list[dict[str, Any]]) -> list[tuple[str, str]]:
+    """Give each distinct cell note of ``table`` a mark (``cell["mark"]``: a, b, ...), so that a
+    cell holds its number, its interval and a mark, and the note is said once beneath the table;
+    the ``(mark, note)`` pairs in the order they first appear."""
+    marks: dict[str, str] = {}
+    for row in table:
+        for cell in row["cells"]:
+            note = cell.get("note", "")
+            if note and note not in marks:
+                marks[note] = MARKS[len(marks) % len(MARKS)] * (1 + len(marks) // len(MARKS))
+            cell["mark"] = marks.get(note, "")
+    return [(mark, note) for note, mark in marks.items()]
 
 
 def run_columns(runs: list[RunRow]) -> tuple[str, ...]:

@@ -43,7 +43,7 @@ def test_report_is_self_contained_html_and_a_pdf(smoke_results, tmp_path):
         assert heading in html
     # the claims table is about the thesis' scenarios only, and the smoke profile has none of them
     assert "Thesis claims vs measured" not in html
-    images = re.findall(r'<img src="([^"]+)"', html)
+    images = re.findall(r'<img (?:class="[a-z]+" )?src="([^"]+)"', html)
     assert len(images) >= 3  # the scenario's curves, the aggregates, the similarity heatmap
     assert all(src.startswith("data:image/png;base64,") for src in images)
     assert not re.search(r'(src|href)="(https?:)?//', html) and "<link" not in html and "url(" not in html
@@ -157,18 +157,68 @@ def test_regress_refuses_a_bad_reference_before_running(tmp_path, capsys):
     assert "--update-reference" in capsys.readouterr().err
 
 
-@pytest.mark.skipif(shutil.which("chromium") is None, reason="needs a headless Chromium")
-def test_headless_chromium_renders_the_html(smoke_results, tmp_path):
-    out = build_report(smoke_results, tmp_path)
-    shot = tmp_path / "shot.png"
-    subprocess.run(
+#: What the page reports of itself once loaded in Chromium at A4 landscape (96 dpi: 1123 px wide):
+#: images that did not load, and elements whose right edge passes the page's.
+_PAGE_CHECK = """<script>
+window.addEventListener("load", () => {
+  const width = document.documentElement.clientWidth;
+  const broken = [...document.images].filter(i => !i.complete || i.naturalWidth === 0).map(i => i.alt);
+  const wide = [...document.querySelectorAll("table, img, p, h1, h2, h3, div")]
+    .filter(e => e.getBoundingClientRect().right > width + 1)
+    .map(e => e.tagName + ":" + e.textContent.slice(0, 40));
+  const out = document.createElement("pre");
+  out.id = "page-check";
+  const fetched = performance.getEntriesByType("resource").map(e => e.name.split(":")[0]);
+  out.textContent = JSON.stringify({images: document.images.length, broken: broken, wide: wide,
+                                    fetched: fetched});
+  document.body.appendChild(out);
+});
+</script>"""
+
+
+def _chromium(*args: str, tmp_path) -> subprocess.CompletedProcess:
+    return subprocess.run(
         ["chromium", "--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking",
-         "--disable-component-update", "--disable-sync", "--no-first-run",
-         f"--user-data-dir={tmp_path / 'ud'}",
-         f"--screenshot={shot}", "--window-size=1280,2400", out.html.as_uri()],
-        check=True, capture_output=True, timeout=120,
+         "--disable-component-update", "--disable-sync", "--no-first-run", "--hide-scrollbars",
+         f"--user-data-dir={tmp_path / 'ud'}", "--window-size=1123,794", *args],
+        check=True, capture_output=True, text=True, timeout=180,
     )  # fmt: skip
+
+
+@pytest.mark.skipif(
+    shutil.which("chromium") is None, reason="needs a headless Chromium (make test installs it)"
+)
+def test_the_html_in_a_real_browser_loads_everything_from_itself_and_fits_a4_landscape(
+    smoke_results, tmp_path
+):
+    out = build_report(smoke_results, tmp_path / "report")
+    html = out.html.read_text(encoding="utf-8")
+    assert not re.search(r"""(src|href)=["']?(https?:)?//""", html)  # no external resource named
+    checked = tmp_path / "checked.html"
+    checked.write_text(html.replace("</body>", _PAGE_CHECK + "</body>"), encoding="utf-8")
+    dom = _chromium("--virtual-time-budget=10000", "--dump-dom", checked.as_uri(), tmp_path=tmp_path).stdout
+    report = json.loads(
+        re.search(r'<pre id="page-check">(.*?)</pre>', dom, re.S).group(1).replace("&quot;", '"')
+    )
+    assert report["images"] >= 3 and report["broken"] == [], report  # the curves, the aggregate, ...
+    assert report["wide"] == [], report  # nothing passes the page's right edge at A4 landscape
+    assert set(report["fetched"]) <= {"file", "data"}, report  # the page fetched nothing from outside
+    shot = out.html.with_name("report-screenshot.png")  # kept beside the report for a reader to open
+    _chromium(f"--screenshot={shot}", out.html.as_uri(), tmp_path=tmp_path)
     assert shot.stat().st_size > 20_000  # a page with plots, not a blank one
+
+
+def test_metric_cells_hold_a_number_an_interval_and_a_mark_notes_said_once(smoke_results, tmp_path):
+    """Every cell of the metric tables holds its value, its interval and at most a mark: the note a
+    mark stands for is written once, beneath its table."""
+    html = build_report(smoke_results, tmp_path).html.read_text(encoding="utf-8")
+    assert 'class="note"' not in html
+    cells = re.findall(r'<td class="num">(.*?)</td>', html, re.S)
+    assert cells
+    for cell in cells:
+        text = re.sub(r"<sup>[a-z]+</sup>|<span class=\"ci(-inline)?\">[^<]*</span>", "", cell).strip()
+        assert len(text) <= 20 and "<" not in text, cell
+    assert 'class="footnotes"' in html and "<sup>a</sup>" in html
 
 
 def test_a_failed_render_leaves_the_previous_report_as_it_was(smoke_results, tmp_path, monkeypatch):
