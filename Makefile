@@ -8,7 +8,7 @@ PROFILE ?= default
 # core free); make test runs the test files on as many pytest-xdist workers
 WORKERS ?= $(shell nproc 2>/dev/null || echo 2)
 
-.PHONY: install test test-fast check benchmark regress regress-reference clean
+.PHONY: install browser test test-fast check benchmark regress regress-reference clean
 
 $(STAMP): pyproject.toml constraints.txt
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -19,7 +19,19 @@ install: $(STAMP)
 
 PYTEST := $(BIN)/python -m pytest -n $(WORKERS) --dist loadfile --durations=15
 
-test: install
+# The report's browser test renders the HTML in Debian's Chromium, and a PDF test renders pages
+# with poppler's pdftoppm: installed here when missing and this runs as root with apt-get (as CI
+# does; a failed install fails the target); elsewhere those tests say what they need and skip.
+BROWSER_PACKAGES := chromium poppler-utils fonts-dejavu-core
+browser:
+	@if command -v chromium >/dev/null && command -v pdftoppm >/dev/null; then :; \
+	elif [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null; then \
+	  echo "installing $(BROWSER_PACKAGES) for the report's browser and PDF tests"; \
+	  apt-get update -q >/dev/null && DEBIAN_FRONTEND=noninteractive apt-get install -y -q \
+	    --no-install-recommends $(BROWSER_PACKAGES) >/dev/null; \
+	else echo "chromium or pdftoppm missing (installing them needs root and apt-get): the report's browser and PDF-page tests skip"; fi
+
+test: install browser
 	$(PYTEST)
 
 test-fast: install

@@ -18,10 +18,15 @@ replay is expected to be identical. Another CPU model may round floating-point s
 from the first rounding that differs, the two runs are two draws of the same seed, and only their
 first evaluations can be expected within noise. Each row therefore names both CPUs and the
 packages that differ.
+
+What the replayed folders themselves answer (``replayed_folder``): each arm's seeds and the
+epochs at which they reached the threshold, and the thesis claims their runs decide, which a
+replay's report states first (``answer_arms``, ``answer``).
 """
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 from dataclasses import dataclass
@@ -29,6 +34,10 @@ from pathlib import Path
 from statistics import NormalDist
 from typing import Any
 
+from modbench.analysis.claims import NOT_MEASURED, Claim, thesis_claims
+from modbench.analysis.floor import cached_floors
+from modbench.analysis.results import load_result_set
+from modbench.analysis.rows import RunRow, metric_rows, run_rows
 from modbench.core.files import read_json
 from modbench.core.records import KEY_FIELDS
 from modbench.experiments.store import (
@@ -228,4 +237,109 @@ def _packages_differ(original: dict[str, Any], replay: dict[str, Any]) -> tuple[
         f"{n} {before.get(n, 'absent')} -> {after.get(n, 'absent')}"
         for n in names
         if before.get(n) != after.get(n)
+    )
+
+
+# --- what the replayed folders answer ------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class ArmAnswer:
+    """What one arm of a replayed folder shows at the task level: each seed's epochs to the
+    threshold (by the running mean; None: not reached by its last epoch)."""
+
+    scenario: str
+    arm: str
+    decomposition: str
+    seeds: tuple[int, ...]
+    epochs_to_threshold: tuple[int | None, ...]
+    last_epochs: tuple[int, ...]
+
+    @property
+    def text(self) -> str:
+        reached = [e for e in self.epochs_to_threshold if e is not None]
+        censored = [
+            last for e, last in zip(self.epochs_to_threshold, self.last_epochs, strict=True) if e is None
+        ]
+        parts = [f"{len(reached)} of {len(self.seeds)} seed{'s' if len(self.seeds) > 1 else ''}"]
+        if reached:
+            parts.append("at epoch" + ("s " if len(reached) > 1 else " ") + ", ".join(map(str, reached)))
+        if censored:
+            parts.append(
+                "not by epoch" + ("s " if len(censored) > 1 else " ") + ", ".join(map(str, censored))
+            )
+        return "; ".join(parts)
+
+
+@dataclass(frozen=True)
+class ReplayedFolder:
+    """A results folder that the reported runs replay (the committed campaign): each arm's
+    task-level answer and the thesis claims as its own runs decide them."""
+
+    root: str
+    name: str
+    description: str
+    runs: int
+    arms: list[ArmAnswer]
+    claims: list[Claim]
+
+
+def answer_arms(folders: list[ReplayedFolder]) -> list[tuple[str, ArmAnswer]]:
+    """Each arm of the replayed folders once, its seeds pooled over the folders holding it (a
+    scenario's DDPG+HER seeds run to another cap, say), with the names of those folders."""
+    merged: dict[tuple[str, str, str], tuple[list[str], ArmAnswer]] = {}
+    for folder in folders:
+        for arm in folder.arms:
+            key = (arm.scenario, arm.arm, arm.decomposition)
+            if key not in merged:
+                merged[key] = ([folder.name], arm)
+                continue
+            names, seen = merged[key]
+            merged[key] = (
+                [*names, folder.name],
+                dataclasses.replace(
+                    seen,
+                    seeds=seen.seeds + arm.seeds,
+                    epochs_to_threshold=seen.epochs_to_threshold + arm.epochs_to_threshold,
+                    last_epochs=seen.last_epochs + arm.last_epochs,
+                ),
+            )
+    return [(", ".join(names), arm) for names, arm in merged.values()]
+
+
+def answer(folders: list[ReplayedFolder]) -> list[tuple[str, Claim]]:
+    """Each thesis claim once, as the folder that measures it decides it (with that folder's
+    name); a claim no folder measures, as the first folder states it."""
+    out: list[tuple[str, Claim]] = []
+    texts = list(dict.fromkeys(c.claim for f in folders for c in f.claims))
+    for text in texts:
+        stated = [(f.name, c) for f in folders for c in f.claims if c.claim == text]
+        measured = [(name, c) for name, c in stated if c.status != NOT_MEASURED]
+        out += measured or [("", stated[0][1])]
+    return out
+
+
+def replayed_folder(root: Path, floors_folder: Path) -> ReplayedFolder:
+    """The task-level answer and the thesis claims of the finished runs of a replayed folder
+    (never written to: its floors are cached in ``floors_folder``)."""
+    results = load_result_set(root)
+    floors = cached_floors([s.target for s in results.scenarios], floors_folder)
+    rows = metric_rows(results, floors={t: f.floor for t, f in floors.items() if f.floor is not None})
+    arms: dict[tuple[str, str], list[RunRow]] = {}
+    for run in run_rows(results):
+        arms.setdefault((run.scenario, run.arm), []).append(run)
+    answers = [
+        ArmAnswer(
+            scenario,
+            arm,
+            runs[0].decomposition.split(" ")[0],
+            tuple(r.seed for r in runs),
+            tuple(int(r.ttt_epochs) if math.isfinite(r.ttt_epochs) else None for r in runs),
+            tuple(r.last_epoch for r in runs),
+        )  # fmt: skip
+        for (scenario, arm), runs in arms.items()
+    ]
+    count = sum(len(a.seeds) for a in answers)
+    return ReplayedFolder(
+        str(root), results.name, results.description, count, answers, thesis_claims(results, rows)
     )

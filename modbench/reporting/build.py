@@ -17,8 +17,6 @@ against its untransferred twin. Each row says which interval it carries
 
 from __future__ import annotations
 
-import dataclasses
-import math
 import os
 import shutil
 import tempfile
@@ -29,9 +27,16 @@ from pathlib import Path
 from typing import Any
 
 from modbench.analysis import metrics
-from modbench.analysis.claims import NOT_MEASURED, Claim, thesis_claims
+from modbench.analysis.claims import Claim, thesis_claims
 from modbench.analysis.floor import Floor, cached_floors
-from modbench.analysis.replay import ReplayRow, replay_rows
+from modbench.analysis.replay import (
+    ReplayedFolder,
+    ReplayRow,
+    answer,
+    answer_arms,
+    replay_rows,
+    replayed_folder,
+)
 from modbench.analysis.results import (
     ASYMPTOTE_LAST,
     ResultSet,
@@ -62,82 +67,6 @@ class Outputs:
     pdf: Path
     metrics: Path
     tables: Path  # the runs' and the arms' task-level numbers in Markdown, to paste into a README
-
-
-@dataclass(frozen=True)
-class ArmAnswer:
-    """What one arm of a replayed folder shows at the task level: each seed's epochs to the
-    threshold (by the running mean; None: not reached by its last epoch)."""
-
-    scenario: str
-    arm: str
-    decomposition: str
-    seeds: tuple[int, ...]
-    epochs_to_threshold: tuple[int | None, ...]
-    last_epochs: tuple[int, ...]
-
-    @property
-    def text(self) -> str:
-        reached = [e for e in self.epochs_to_threshold if e is not None]
-        censored = [
-            last for e, last in zip(self.epochs_to_threshold, self.last_epochs, strict=True) if e is None
-        ]
-        parts = [f"{len(reached)} of {len(self.seeds)} seed{'s' if len(self.seeds) > 1 else ''}"]
-        if reached:
-            parts.append("at epoch" + ("s " if len(reached) > 1 else " ") + ", ".join(map(str, reached)))
-        if censored:
-            parts.append(
-                "not by epoch" + ("s " if len(censored) > 1 else " ") + ", ".join(map(str, censored))
-            )
-        return "; ".join(parts)
-
-
-@dataclass(frozen=True)
-class ReplayedFolder:
-    """A results folder that the reported runs replay (the committed campaign): each arm's
-    task-level answer and the thesis claims as its own runs decide them."""
-
-    root: str
-    name: str
-    description: str
-    runs: int
-    arms: list[ArmAnswer]
-    claims: list[Claim]
-
-
-def answer_arms(folders: list[ReplayedFolder]) -> list[tuple[str, ArmAnswer]]:
-    """Each arm of the replayed folders once, its seeds pooled over the folders holding it (a
-    scenario's DDPG+HER seeds run to another cap, say), with the names of those folders."""
-    merged: dict[tuple[str, str, str], tuple[list[str], ArmAnswer]] = {}
-    for folder in folders:
-        for arm in folder.arms:
-            key = (arm.scenario, arm.arm, arm.decomposition)
-            if key not in merged:
-                merged[key] = ([folder.name], arm)
-                continue
-            names, seen = merged[key]
-            merged[key] = (
-                [*names, folder.name],
-                dataclasses.replace(
-                    seen,
-                    seeds=seen.seeds + arm.seeds,
-                    epochs_to_threshold=seen.epochs_to_threshold + arm.epochs_to_threshold,
-                    last_epochs=seen.last_epochs + arm.last_epochs,
-                ),
-            )
-    return [(", ".join(names), arm) for names, arm in merged.values()]
-
-
-def answer(folders: list[ReplayedFolder]) -> list[tuple[str, Claim]]:
-    """Each thesis claim once, as the folder that measures it decides it (with that folder's
-    name); a claim no folder measures, as the first folder states it."""
-    out: list[tuple[str, Claim]] = []
-    texts = list(dict.fromkeys(c.claim for f in folders for c in f.claims))
-    for text in texts:
-        stated = [(f.name, c) for f in folders for c in f.claims if c.claim == text]
-        measured = [(name, c) for name, c in stated if c.status != NOT_MEASURED]
-        out += measured or [("", stated[0][1])]
-    return out
 
 
 @dataclass(frozen=True)
@@ -197,35 +126,9 @@ def measure(results: ResultSet, floors_folder: Path | None = None) -> Measured:
     if results.replays:
         run_dirs = [d for arm in results.arms.values() for d in arm.run_dirs]
         replays = replay_rows(run_dirs, list(results.replays))
-        replayed = [_replayed_folder(folder, results.root) for folder in results.replays]
+        replayed = [replayed_folder(folder, results.root) for folder in results.replays]
     return Measured(
         results, floors, rows, run_rows(results), aggregate, claims, decision_rows(results), replays, replayed
-    )
-
-
-def _replayed_folder(root: Path, floors_folder: Path) -> ReplayedFolder:
-    """The task-level answer and the thesis claims of the finished runs of a replayed folder
-    (never written to: its floors are cached in ``floors_folder``)."""
-    results = load_result_set(root)
-    floors = cached_floors([s.target for s in results.scenarios], floors_folder)
-    rows = metric_rows(results, floors={t: f.floor for t, f in floors.items() if f.floor is not None})
-    arms: dict[tuple[str, str], list[RunRow]] = {}
-    for run in run_rows(results):
-        arms.setdefault((run.scenario, run.arm), []).append(run)
-    answers = [
-        ArmAnswer(
-            scenario,
-            arm,
-            runs[0].decomposition.split(" ")[0],
-            tuple(r.seed for r in runs),
-            tuple(int(r.ttt_epochs) if math.isfinite(r.ttt_epochs) else None for r in runs),
-            tuple(r.last_epoch for r in runs),
-        )  # fmt: skip
-        for (scenario, arm), runs in arms.items()
-    ]
-    count = sum(len(a.seeds) for a in answers)
-    return ReplayedFolder(
-        str(root), results.name, results.description, count, answers, thesis_claims(results, rows)
     )
 
 
