@@ -99,12 +99,18 @@ pretrain: install
 	    --set transfer=none --set save_to=$(SHIPPED) --out $(PRETRAIN)/$$task || exit 1; done
 	$(MAKE) pretrain-metaworld
 
-# The cross-simulator scenario xsim-mw-reach-to-fetch-push reads Meta-World's reach module
-# from its own repository: the shipped one holds the thesis' source tasks only. Up to 20 epochs of
-# 10 cycles, stopping at 0.9 test success (ddpg_her needed 16,000-48,000 steps on reach-v3).
-.PHONY: pretrain-metaworld
+# Reach modules of the other two simulators, in the shipped repository, so that a cross-simulator
+# scenario has its sources out of the box: up to 20 epochs of 10 cycles, stopping at 0.9 test
+# success (ddpg_her needed 16,000-48,000 steps on Meta-World reach-v3). The committed scenario
+# xsim-mw-reach-to-fetch-push keeps reading its own copy (reports/reference/crosssim/modules).
+.PHONY: pretrain-metaworld pretrain-robosuite
 pretrain-metaworld: install
-	rm -rf $(PRETRAIN)/MetaWorldReach-v0
+	rm -rf $(PRETRAIN)/MetaWorldReach-v0 $(SHIPPED)/MetaWorldReach-v0.reach.seed0
 	$(BIN)/modbench train --agent mddpg --task modbench/MetaWorldReach-v0 --epochs 20 --cycles 10 --seed 0 \
-	  --stop-at-success 0.9 --set transfer=none --set save_to=reports/reference/crosssim/modules \
-	  --out $(PRETRAIN)/MetaWorldReach-v0
+	  --stop-at-success 0.9 --set transfer=none --set save_to=$(SHIPPED) --out $(PRETRAIN)/MetaWorldReach-v0
+	$(MAKE) pretrain-robosuite
+
+pretrain-robosuite: install
+	rm -rf $(PRETRAIN)/RobosuiteReach-v0 $(SHIPPED)/RobosuiteReach-v0.reach.seed0
+	$(BIN)/modbench train --agent mddpg --task modbench/RobosuiteReach-v0 --epochs 20 --cycles 10 --seed 0 \
+	  --stop-at-success 0.9 --set transfer=none --set save_to=$(SHIPPED) --out $(PRETRAIN)/RobosuiteReach-v0

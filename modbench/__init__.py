@@ -22,7 +22,7 @@ if TYPE_CHECKING:
     from modbench.experiments.runner import MatrixReport
     from modbench.reporting.build import Outputs
 
-__version__ = "0.1.0"
+from modbench.core.provenance import VERSION as __version__
 __all__ = ["__version__", "load_results", "report", "run_matrix"]
 
 

@@ -97,7 +97,7 @@ def floor_adjusted(success: np.ndarray | float, floor: float) -> np.ndarray:
     """Success above the task's trivial floor, on the scale of what was left to learn.
 
     ``(success - floor) / (1 - floor)``, elementwise on ``success`` (any shape, e.g. ``(n_runs,)``);
-    ``floor``: the fraction of resets already solved before acting (``modbench.analysis.floor``). 0 is
+    ``floor``: the fraction of resets already solved before acting (``modbench.experiments.floors``). 0 is
     "no better than not acting at all", 1 is "every episode solved"; nothing is clipped, so a
     negative value means the policy solves fewer episodes than the reset state alone does (it
     moves objects that were already at their goal away from it). NaN when the floor is 1.

@@ -35,11 +35,11 @@ from statistics import NormalDist
 from typing import Any
 
 from modbench.analysis.claims import NOT_MEASURED, Claim, thesis_claims
-from modbench.analysis.floor import cached_floors
 from modbench.analysis.results import load_result_set
 from modbench.analysis.rows import RunRow, metric_rows, run_rows
 from modbench.core.files import read_json
 from modbench.core.records import KEY_FIELDS
+from modbench.experiments.floors import recorded_floors
 from modbench.experiments.store import (
     DONE_FILE,
     PROVENANCE_FILE,
@@ -319,11 +319,11 @@ def answer(folders: list[ReplayedFolder]) -> list[tuple[str, Claim]]:
     return out
 
 
-def replayed_folder(root: Path, floors_folder: Path) -> ReplayedFolder:
+def replayed_folder(root: Path) -> ReplayedFolder:
     """The task-level answer and the thesis claims of the finished runs of a replayed folder
-    (never written to: its floors are cached in ``floors_folder``)."""
+    (only read: its floors as its ``floors.json`` records them)."""
     results = load_result_set(root)
-    floors = cached_floors([s.target for s in results.scenarios], floors_folder)
+    floors = recorded_floors([s.target for s in results.scenarios], root)
     rows = metric_rows(results, floors={t: f.floor for t, f in floors.items() if f.floor is not None})
     arms: dict[tuple[str, str], list[RunRow]] = {}
     for run in run_rows(results):

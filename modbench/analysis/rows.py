@@ -76,7 +76,7 @@ def metric_rows(
 ) -> list[MetricRow]:
     """Every metric for every arm and quantity (task and modules) of every scenario, and every
     comparison of an arm with its scenario's DDPG+HER arm and with its twin. ``floors``: task id ->
-    trivial floor (``modbench.analysis.floor``): adds the target's task success above the floor."""
+    trivial floor (``modbench.experiments.floors``): adds the target's task success above the floor."""
     out = []
     for scenario in results.scenarios:
         reference = results.arm(scenario.name, scenario.reference) if scenario.reference else None

@@ -15,6 +15,10 @@ PACKAGES = (
 )  # fmt: skip
 
 
+#: modbench's own version (pyproject.toml's; the package root re-exports it as ``__version__``)
+VERSION = "0.1.0"
+
+
 def package_versions() -> dict[str, str | None]:
     out: dict[str, str | None] = {}
     for name in PACKAGES:

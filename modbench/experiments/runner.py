@@ -40,7 +40,10 @@ from typing import TYPE_CHECKING, Any
 
 from modbench.core.errors import ModbenchError
 from modbench.core.files import read_json, write_json
+from modbench.experiments.filmstrip import record_filmstrips
+from modbench.experiments.floors import measure_floors
 from modbench.experiments.matrix import Matrix, RunSpec
+from modbench.experiments.similarities import measure_similarity
 from modbench.experiments.store import (
     CONFIG_FILE,
     CORRUPT_DIR,
@@ -492,7 +495,17 @@ def run_matrix(
         )
         if stop.signum is not None:
             raise MatrixInterrupted(stop.signum, report, _resumable(matrix, results, report))
+        record_filmstrips(_first_finished(matrix, results))  # the report only reads them
         return report
+
+
+def _first_finished(matrix: Matrix, results: Path) -> list[Path]:
+    """The folder of each arm's finished run of the lowest seed: the run its filmstrip shows."""
+    first: dict[tuple[str, str], Path] = {}
+    for spec in sorted(matrix.runs(), key=lambda s: s.seed):
+        if (spec.scenario, spec.arm) not in first and is_finished(results / spec.key):
+            first[(spec.scenario, spec.arm)] = results / spec.key
+    return list(first.values())
 
 
 def _resumable(matrix: Matrix, results: Path, report: MatrixReport) -> int:
@@ -524,6 +537,11 @@ def _run_locked(
     manifest = matrix.manifest()
     if read_json(results / MATRIX_FILE) != manifest:  # rewritten only when the matrix changed
         write_json(results / MATRIX_FILE, manifest)
+    targets = [s.target for s in matrix.scenarios]
+    measure_floors(targets, results)  # once per task: the report only reads them
+    repositories = [spec.settings.get("repo") for spec in specs if spec.agent == "mddpg"]
+    if repositories:
+        measure_similarity(targets, repositories[0], results)
     todo = pending_runs(matrix, results, report)
     if not todo:
         return report

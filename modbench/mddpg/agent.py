@@ -33,14 +33,13 @@ from typing import Any
 
 import numpy as np
 
-from modbench import __version__
 from modbench.core.decompose import DEFAULT as DEFAULT_DECOMPOSITION
 from modbench.core.decompose import decomposed, register_skills
 from modbench.core.episodes import Episode
 from modbench.core.errors import ModbenchError
 from modbench.core.features import ACTION_DIM
 from modbench.core.modules import Composer, ModuleView
-from modbench.core.provenance import git_commit
+from modbench.core.provenance import VERSION, git_commit
 from modbench.core.registry import task_spec
 from modbench.core.spec import TaskSpec
 from modbench.core.validate import refuse_duplicates
@@ -375,7 +374,7 @@ class MDDPGAgent(LearnerAgent):
                 action_dim=ACTION_DIM,
                 hidden=self.config.hidden, seed=seed, budget=budget.record(), env_steps=curve[-1].env_steps,
                 final_success=curve[-1].module_success.get(view.spec.name, float("nan")),
-                code_version={"modbench": __version__, **git_commit()},
+                code_version={"modbench": VERSION, **git_commit()},
                 extra={"initialized_from": asdict(choice), "epochs_trained": curve[-1].epoch},
             )  # fmt: skip
             repository.save(descriptor, learner_tensors(learner))

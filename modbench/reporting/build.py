@@ -1,9 +1,10 @@
 """The report of a results folder: one template rendered to a self-contained HTML file and to PDF.
 
-``build_report(results, out)`` reads the folder (``modbench.analysis.results``), measures the trivial
-floor of each scenario's target task once (``modbench.analysis.floor``, cached in the results folder's
-``floors.json``), computes the metrics, draws the plots (matplotlib/seaborn, embedded as PNG data
-URIs: no external resources), renders ``reports/templates/report.html.j2`` (installed as
+``build_report(results, out)`` reads the folder (``modbench.analysis.results``), the trivial floor
+of each scenario's target task and the module similarity that the runner measured into it
+(``floors.json``, ``similarity.json``: ``modbench.experiments.floors``, ``.similarities``), computes
+the metrics, draws the plots (matplotlib/seaborn, embedded as PNG data URIs: no external
+resources), renders ``reports/templates/report.html.j2`` (installed as
 ``modbench.reporting.templates``) and writes ``report.html``, ``report.pdf`` (WeasyPrint, from the same
 HTML), ``metrics.json`` and ``tables.md`` (the task-level tables in Markdown).
 
@@ -28,7 +29,6 @@ from typing import Any
 
 from modbench.analysis import metrics
 from modbench.analysis.claims import Claim, thesis_claims
-from modbench.analysis.floor import Floor, cached_floors
 from modbench.analysis.replay import (
     ReplayedFolder,
     ReplayRow,
@@ -55,6 +55,8 @@ from modbench.analysis.rows import (
 )
 from modbench.core.errors import ModbenchError
 from modbench.core.files import atomic_write_text, write_json
+from modbench.experiments.filmstrip import recorded_filmstrip
+from modbench.experiments.floors import Floor, recorded_floors
 from modbench.experiments.store import process_running
 from modbench.reporting import tables
 
@@ -111,12 +113,11 @@ class Measured:
         }
 
 
-def measure(results: ResultSet, floors_folder: Path | None = None) -> Measured:
-    """The floors (measured once per target task, then read from the ``floors.json`` of
-    ``floors_folder``, by default the results folder), the metric rows, the per-run rows, the
-    aggregates and the thesis claims; for runs that replay committed ones, each against its
-    original and the answer of the replayed folders (their floors cached beside these)."""
-    floors = cached_floors([s.target for s in results.scenarios], floors_folder or results.root)
+def measure(results: ResultSet) -> Measured:
+    """The floors (as the runner measured them into the results folder's ``floors.json``), the
+    metric rows, the per-run rows, the aggregates and the thesis claims; for runs that replay
+    committed ones, each against its original and the answer of the replayed folders."""
+    floors = recorded_floors([s.target for s in results.scenarios], results.root)
     rows = metric_rows(results, floors={t: f.floor for t, f in floors.items() if f.floor is not None})
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", FutureWarning)  # arch's RandomState deprecation, inside rliable
@@ -126,7 +127,7 @@ def measure(results: ResultSet, floors_folder: Path | None = None) -> Measured:
     if results.replays:
         run_dirs = [d for arm in results.arms.values() for d in arm.run_dirs]
         replays = replay_rows(run_dirs, list(results.replays))
-        replayed = [replayed_folder(folder, results.root) for folder in results.replays]
+        replayed = [replayed_folder(folder) for folder in results.replays]
     return Measured(
         results, floors, rows, run_rows(results), aggregate, claims, decision_rows(results), replays, replayed
     )
@@ -171,7 +172,7 @@ def build_report(results_root: Path, out: Path | None = None) -> Outputs:
             for r in measured.replays
             if Path(r.original).parent == Path(folder.root)
         ]  # fmt: skip
-        _write(measure(replayed, floors_folder=results_root), out / REPLAYED / folder.name)
+        _write(measure(replayed), out / REPLAYED / folder.name)
     return outputs
 
 
@@ -239,7 +240,6 @@ def _write_pdf(html: str, path: Path) -> None:
 
 def _context(measured: Measured) -> dict[str, Any]:
     from modbench.reporting import plots
-    from modbench.reporting.filmstrip import filmstrips
 
     results, rows, aggregate, floors = measured.results, measured.rows, measured.aggregates, measured.floors
     firsts = {
@@ -248,7 +248,7 @@ def _context(measured: Measured) -> dict[str, Any]:
         for a, _ in s.arms
         if (arm := results.arm(s.name, a)) is not None and arm.run_dirs
     }
-    strips = filmstrips(list(firsts.values())) if firsts else {}
+    strips = {run_dir: recorded_filmstrip(run_dir) for run_dir in firsts.values()}
     scenarios = []
     for scenario in results.scenarios:
         present = [a for a, _ in scenario.arms if results.arm(scenario.name, a) is not None]

@@ -13,6 +13,7 @@ from modbench.analysis.replay import NO_ORIGINAL, ReplayRow
 from modbench.analysis.results import TASK, ResultSet
 from modbench.analysis.rows import Aggregate, MetricRow, curve_band
 from modbench.analysis.stats import interval_label
+from modbench.experiments.similarities import read_similarity
 
 REFERENCE_STYLE = {"linestyle": "--"}
 FLOOR_STYLE = {"color": "black", "linewidth": 0.9, "linestyle": (0, (5, 3))}  # dashed: the trivial floor
@@ -174,38 +175,19 @@ def aggregate_plot(aggregates: list[Aggregate]) -> str:
 
 def similarity_heatmap(results: ResultSet) -> str | None:
     """Descriptor similarity of every module of the scenarios' targets to every stored module of
-    the repository the runs used (what M-DDPG ranks before a transfer)."""
-    from modbench.core.registry import task_spec
-    from modbench.experiments.builtins import load_builtin_tasks
-    from modbench.mddpg.repository import SHIPPED, ModuleRepository
-    from modbench.mddpg.similarity import descriptor_similarity
-
-    repos = {(c.get("settings") or {}).get("repo") for c in results.configs if c.get("agent") == "mddpg"}
-    if not repos:
+    the repository the runs used (what M-DDPG ranks before a transfer), as the runner scored it
+    into the results folder (``modbench.experiments.similarities``)."""
+    table = read_similarity(results.root)
+    if table is None or not table["stored"] or not table["targets"]:
         return None
-    root = next(iter(repos)) or SHIPPED
-    try:
-        load_builtin_tasks()
-        stored = ModuleRepository(root).descriptors()
-        targets = [(s.target, task_spec(s.target)) for s in results.scenarios]
-    except Exception:  # noqa: BLE001 - a missing repository or task costs the heatmap, not the report
-        return None
-    if not stored:
-        return None
-    rows = [
-        (f"{tid.split('/')[-1]}:{m.name}", spec, m)
-        for tid, spec in dict(targets).items()
-        for m in spec.modules
-    ]
-    matrix = np.array([[descriptor_similarity(spec, m, d) for d in stored] for _, spec, m in rows])
     plt = _pyplot()
     import seaborn as sns
 
-    fig, ax = plt.subplots(figsize=(1.2 + 1.1 * len(stored), 1.0 + 0.45 * len(rows)))
+    stored, targets = table["stored"], table["targets"]
+    fig, ax = plt.subplots(figsize=(1.2 + 1.1 * len(stored), 1.0 + 0.45 * len(targets)))
     sns.heatmap(
-        matrix, annot=True, fmt=".2f", vmin=0, vmax=1, cmap="viridis", ax=ax,
-        cbar_kws={"label": "similarity"},
-        xticklabels=[f"{d.task.split('/')[-1]}:{d.module}" for d in stored], yticklabels=[r[0] for r in rows],
+        np.array(table["scores"], dtype=float), annot=True, fmt=".2f", vmin=0, vmax=1, cmap="viridis",
+        ax=ax, cbar_kws={"label": "similarity"}, xticklabels=stored, yticklabels=targets,
     )  # fmt: skip
     ax.set(xlabel="stored module", ylabel="target module")
     ax.tick_params(axis="x", rotation=35)

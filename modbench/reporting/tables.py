@@ -11,7 +11,6 @@ from typing import Any
 
 from modbench.analysis import metrics
 from modbench.analysis.claims import Claim
-from modbench.analysis.floor import FLOORS_FILE, Floor
 from modbench.analysis.replay import NO_ORIGINAL, ReplayRow
 from modbench.analysis.results import TASK, TWIN_SUFFIX, ArmCurves, ResultSet, ScenarioInfo
 from modbench.analysis.rows import (
@@ -28,6 +27,7 @@ from modbench.analysis.rows import (
     window_span,
 )
 from modbench.analysis.stats import NO_INTERVAL
+from modbench.experiments.floors import FLOORS_FILE, Floor
 
 _AT = f"{metrics.THRESHOLD:.0%}"
 ARM_COLUMNS = (

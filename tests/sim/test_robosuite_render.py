@@ -8,10 +8,10 @@ import numpy as np
 import robosuite  # noqa: F401  (a missing install fails these tests; it does not skip them)
 
 from modbench.core.registry import task_spec
+from modbench.experiments.filmstrip import filmstrips
 from modbench.experiments.store import CONFIG_FILE, POLICY_FILE
 from modbench.learn.ddpg import DDPGConfig, Policy
 from modbench.learn.policies import save_policy
-from modbench.reporting.filmstrip import filmstrips
 
 TASK = "modbench/RobosuiteReach-v0"
 
@@ -22,7 +22,7 @@ def test_a_robosuite_run_gets_a_filmstrip(tmp_path):
     from PIL import Image
 
     from modbench.core.modules import Composer
-    from modbench.reporting.filmstrip import run_key
+    from modbench.experiments.filmstrip import run_key
 
     spec = task_spec(TASK)
     run = tmp_path / "run"

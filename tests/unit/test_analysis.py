@@ -13,11 +13,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from modbench.analysis import floor as floor_module
 from modbench.analysis.regress import compare, gated_rows
 from modbench.analysis.results import load_result_set
 from modbench.analysis.rows import find_row, metric_rows, run_rows
 from modbench.core.files import write_json
+from modbench.experiments import floors as floor_module
 from modbench.experiments.store import MATRIX_FILE, write_finished_run
 
 TARGET = "modbench/ToyPush-v0"
@@ -254,6 +254,7 @@ def test_report_shows_floor_twins_and_interval_kinds(tmp_path, monkeypatch):
     from modbench.reporting.build import build_report
 
     root = write_results(tmp_path / "results")
+    floor_module.measure_floors([TARGET], root)  # what the runner does before training
     out = build_report(root, tmp_path / "report")
     html = out.html.read_text(encoding="utf-8")
     assert "Thesis claims vs measured" not in html  # no thesis scenario here
@@ -271,7 +272,7 @@ def test_report_shows_floor_twins_and_interval_kinds(tmp_path, monkeypatch):
     assert list(cached) == [f"{TARGET}|resets=1000|seed=0"]
 
     def measured_again(*args, **kwargs):
-        raise AssertionError("the floor is cached in floors.json: not measured again")
+        raise AssertionError("the report reads floors.json: it measures nothing")
 
     monkeypatch.setattr(floor_module, "trivial_floor", measured_again)
     assert "0 of 1000 seeded resets" in build_report(root, tmp_path / "again").html.read_text(

@@ -6,8 +6,14 @@ import json
 
 import pytest
 
-from modbench.analysis import floor as floor_module
-from modbench.analysis.floor import FLOORS_FILE, cached_floors, default_resets, trivial_floor
+from modbench.experiments import floors as floor_module
+from modbench.experiments.floors import (
+    FLOORS_FILE,
+    default_resets,
+    measure_floors,
+    recorded_floors,
+    trivial_floor,
+)
 
 
 class SometimesSolved:
@@ -56,17 +62,31 @@ def test_floors_are_cached_by_task_resets_and_seed(tmp_path, monkeypatch):
         return 0.125
 
     monkeypatch.setattr(floor_module, "trivial_floor", fake)
-    first = cached_floors(["modbench/ToyPush-v0", "modbench/ToyPush-v0"], tmp_path)
+    first = measure_floors(["modbench/ToyPush-v0", "modbench/ToyPush-v0"], tmp_path)
     assert first["modbench/ToyPush-v0"].floor == 0.125 and calls == [("modbench/ToyPush-v0", 1000, 0)]
     stored = json.loads((tmp_path / FLOORS_FILE).read_text())
     assert stored["modbench/ToyPush-v0|resets=1000|seed=0"]["floor"] == 0.125
-    again = cached_floors(["modbench/ToyPush-v0"], tmp_path)
+    again = measure_floors(["modbench/ToyPush-v0"], tmp_path)
     assert again == first and len(calls) == 1  # read back, not measured again
-    cached_floors(["modbench/ToyPush-v0"], tmp_path, seed=1)  # another seed: another key
+    measure_floors(["modbench/ToyPush-v0"], tmp_path, seed=1)  # another seed: another key
     assert len(calls) == 2 and len(json.loads((tmp_path / FLOORS_FILE).read_text())) == 2
 
 
 def test_a_task_that_cannot_be_made_has_no_floor(tmp_path):
-    floors = cached_floors(["modbench/NoSuchTask-v0"], tmp_path)
+    floors = measure_floors(["modbench/NoSuchTask-v0"], tmp_path)
     assert floors["modbench/NoSuchTask-v0"].floor is None and floors["modbench/NoSuchTask-v0"].error
     assert not (tmp_path / FLOORS_FILE).exists()
+
+
+def test_the_report_reads_the_recorded_floors_and_measures_none(tmp_path, monkeypatch):
+    monkeypatch.setattr(floor_module, "trivial_floor", lambda task_id, resets, seed: 0.25)
+    measure_floors(["modbench/ToyPush-v0"], tmp_path)
+
+    def measured(*args, **kwargs):
+        raise AssertionError("recorded_floors reads floors.json: it measures nothing")
+
+    monkeypatch.setattr(floor_module, "trivial_floor", measured)
+    floors = recorded_floors(["modbench/ToyPush-v0", "modbench/ToyReach-v0"], tmp_path)
+    assert floors["modbench/ToyPush-v0"].floor == 0.25
+    missing = floors["modbench/ToyReach-v0"]
+    assert missing.floor is None and "modbench run measures it" in missing.error

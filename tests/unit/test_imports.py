@@ -22,12 +22,18 @@ def _modules() -> dict[str, pathlib.Path]:
 
 
 def import_graph() -> dict[str, set[str]]:
-    """Module -> the project modules it imports anywhere in its file (the package root aside)."""
+    """Module -> the project modules it imports anywhere in its file: ``import`` statements at any
+    level, the package root included, and every string that names a project module (an
+    ``importlib.import_module`` target, an entry point ``module:Class``, ``python -m module``)."""
     modules = _modules()
     graph = {}
     for name, path in modules.items():
         imported = set()
         for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+            if isinstance(node, ast.Constant) and isinstance(node.value, str):
+                named = node.value.split(":", 1)[0]
+                if named in modules and named != "modbench":
+                    imported.add(named)
             if (
                 isinstance(node, ast.ImportFrom)
                 and node.level == 0
@@ -42,7 +48,7 @@ def import_graph() -> dict[str, set[str]]:
                     imported.add(target)
             elif isinstance(node, ast.Import):
                 imported |= {a.name for a in node.names} & set(modules)
-        graph[name] = imported & set(modules) - {name, "modbench"}
+        graph[name] = imported & set(modules) - {name}
     return graph
 
 
@@ -114,6 +120,7 @@ def layer(module: str) -> int:
 def test_imports_run_one_way_through_the_layers():
     graph = import_graph()
     assert all(layer(m) < len(LAYERS) for m in graph if m not in ("modbench", "modbench.__main__"))
+
     upward = sorted(f"{m} -> {i}" for m, imported in graph.items() for i in imported if layer(i) > layer(m))
     assert upward == []
 
@@ -121,3 +128,29 @@ def test_imports_run_one_way_through_the_layers():
 def test_the_layer_check_sees_an_upward_import():
     assert layer("modbench.core.spec") < layer("modbench.learn.ddpg") < layer("modbench.cli")
     assert layer("modbench.tasks.fetch") == layer("modbench.learn.training")
+
+
+def test_a_string_naming_a_module_and_the_package_root_count_as_imports():
+    graph = import_graph()
+    assert {"modbench.tasks", "modbench.baselines"} <= graph["modbench.experiments.builtins"]  # importlib
+    assert layer("modbench") == len(LAYERS)  # the package root is the top: no layer may import it
+
+
+#: What the report may not reach: the simulators' side (tasks), the agents and the learner, the
+#: module repository, and the builtins that load them.
+SIMULATOR_SIDE = (
+    "modbench.tasks", "modbench.baselines", "modbench.mddpg", "modbench.learn",
+    "modbench.experiments.builtins",
+)  # fmt: skip
+
+
+def test_analysis_and_reporting_import_nothing_that_runs_a_simulator_or_reads_the_repository():
+    graph = import_graph()
+    reached = sorted(
+        f"{module} -> {imported}"
+        for module, imports in graph.items()
+        if module.startswith(("modbench.analysis", "modbench.reporting"))
+        for imported in imports
+        if imported.startswith(SIMULATOR_SIDE)
+    )
+    assert reached == []

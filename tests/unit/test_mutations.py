@@ -18,7 +18,6 @@ import pytest
 import torch
 from safetensors.numpy import load_file
 
-from modbench.analysis import floor as floor_module
 from modbench.analysis import metrics
 from modbench.analysis.claims import HELD, NOT_HELD, NOT_MEASURED, thesis_claims
 from modbench.analysis.results import ArmCurves, ResultSet, ScenarioInfo, load_result_set
@@ -28,6 +27,7 @@ from modbench.core.episodes import run_episode
 from modbench.core.files import write_json
 from modbench.core.modules import Composer, sparse_reward
 from modbench.core.registry import make_task, task_spec
+from modbench.experiments import floors as floor_module
 from modbench.experiments.scenarios import ThesisRole
 from modbench.experiments.store import (
     CURVE_FILE,
@@ -372,6 +372,7 @@ def test_two_scenarios_with_different_targets_get_their_own_floors(tmp_path, mon
     ], epochs=2)  # fmt: skip
     floors = {TOY_PUSH: 0.1, TOY_REACH: 0.4}
     monkeypatch.setattr(floor_module, "trivial_floor", lambda task, resets, seed: floors[task])
+    floor_module.measure_floors([TOY_PUSH, TOY_REACH], root)  # what the runner does before training
     from modbench.reporting.build import measure
 
     measured = measure(load_result_set(root))

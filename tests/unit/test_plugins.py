@@ -167,6 +167,7 @@ SCENARIO = """
 description = "ToyPush: my SAC+HER beside M-DDPG from ToyReach and DDPG+HER"
 target = "modbench/ToyPush-v0"
 """
+COMPARE = 'compare = [["sac_her", "mddpg-from-reach"]]\n'  # the user's agent against M-DDPG: a declared pair
 MINE = """
 [[scenario.toy-push-mine.arm]]
 name = "sac_her"
@@ -183,7 +184,14 @@ settings = { transfer = "none", sources = { reach_object = "modbench/ToyReach-v0
 name = "ddpg_her"
 agent = "ddpg_her"
 """
-MATRIX = 'name = "my-agent"\nplugins = ["my_agents.py"]\nseeds = [0]\n' + BUDGET + SCENARIO + MINE + SHIPPED
+MATRIX = (
+    'name = "my-agent"\nplugins = ["my_agents.py"]\nseeds = [0]\n'
+    + BUDGET
+    + SCENARIO
+    + COMPARE
+    + MINE
+    + SHIPPED
+)
 
 
 #: The user's task (``TASK_PLUGIN`` in ``my_task.py``) as a scenario's target.
@@ -246,6 +254,10 @@ def test_a_plugin_agent_runs_beside_the_shipped_arms_and_is_reported(study):
     build_report(results)
     metrics = json.loads((results / "metrics.json").read_text())
     assert "sac_her" in {r["arm"] for r in metrics["rows"]}
+    declared = {
+        (r["arm"], r["against"]) for r in metrics["rows"] if r["metric"].endswith(":mddpg-from-reach")
+    }
+    assert declared == {("sac_her", "mddpg-from-reach")}  # compared as the scenario's declared pair
 
 
 def test_editing_the_plugin_makes_its_runs_pending_and_no_other(study):

@@ -13,13 +13,13 @@ from modbench.baselines.pretraining import CANONICAL_DIM, CanonicalController
 from modbench.core.episodes import run_episode
 from modbench.core.modules import Composer
 from modbench.core.registry import make_task, task_spec
+from modbench.experiments.filmstrip import FRAME_EVERY, MAX_FRAMES, filmstrips, frame_stride
 from modbench.experiments.store import POLICY_FILE
 from modbench.learn.agents import Budget, TargetRun
 from modbench.learn.ddpg import DDPGConfig, DDPGLearner
 from modbench.learn.policies import PolicyController, PolicyFileError, load_policy
 from modbench.learn.training import eval_seed, train_loop
 from modbench.mddpg.agent import ModularController
-from modbench.reporting.filmstrip import FRAME_EVERY, MAX_FRAMES, filmstrips, frame_stride
 
 CONFIG = DDPGConfig(hidden=(16, 16), batch_size=16)
 TINY = Budget(epochs=2, cycles=2, updates_per_cycle=3, test_episodes=2)
@@ -190,9 +190,9 @@ def test_a_filmstrip_shows_the_runs_trained_policy_not_an_untrained_one(tmp_path
 
     import torch
 
+    from modbench.experiments.filmstrip import _FrameRecorder, _strip
     from modbench.learn.ddpg import Policy
     from modbench.learn.policies import save_policy
-    from modbench.reporting.filmstrip import _FrameRecorder, _strip
 
     spec = task_spec(TASK)
     trained = _run_folder(tmp_path, "trained")

@@ -8,6 +8,7 @@ import re
 import shutil
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 
@@ -55,7 +56,7 @@ def test_report_is_self_contained_html_and_a_pdf(smoke_results, tmp_path):
         r'<img class="filmstrip" src="data:image/png;base64,[^"]+" alt="filmstrip of ([^"]+)"', html
     )
     assert {"mddpg-from-reach", "ddpg_her-scratch", "finetune"} <= set(strips)
-    assert "no kept policy" in html.split("The final policies, seen")[1].split("mtl_onehot")[1]
+    assert "agent mtl_onehot keeps none" in html.split("The final policies, seen")[1]
     assert out.pdf.read_bytes().count(b"/Subtype /Image") >= 3 + len(strips)
     document = json.loads(out.metrics.read_text())
     rows = document["rows"]
@@ -176,6 +177,10 @@ window.addEventListener("load", () => {
 </script>"""
 
 
+#: The browser check's screenshot of the smoke profile's report, for a reader to open.
+SCREENSHOT = Path(__file__).resolve().parents[2] / "results" / "browser-check" / "smoke-report.png"
+
+
 def _chromium(*args: str, tmp_path) -> subprocess.CompletedProcess:
     return subprocess.run(
         ["chromium", "--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking",
@@ -203,8 +208,9 @@ def test_the_html_in_a_real_browser_loads_everything_from_itself_and_fits_a4_lan
     assert report["images"] >= 3 and report["broken"] == [], report  # the curves, the aggregate, ...
     assert report["wide"] == [], report  # nothing passes the page's right edge at A4 landscape
     assert set(report["fetched"]) <= {"file", "data"}, report  # the page fetched nothing from outside
-    shot = out.html.with_name("report-screenshot.png")  # kept beside the report for a reader to open
-    _chromium(f"--screenshot={shot}", out.html.as_uri(), tmp_path=tmp_path)
+    shot = SCREENSHOT  # kept where a reader opens it after make test (results/ is not committed)
+    shot.parent.mkdir(parents=True, exist_ok=True)
+    _chromium(f"--screenshot={shot}", "--window-size=1123,2400", out.html.as_uri(), tmp_path=tmp_path)
     assert shot.stat().st_size > 20_000  # a page with plots, not a blank one
 
 

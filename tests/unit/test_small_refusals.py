@@ -15,13 +15,13 @@ from modbench.core.errors import ModbenchError
 from modbench.core.features import ACTION_DIM
 from modbench.core.modules import Composer
 from modbench.core.registry import task_spec
+from modbench.experiments import filmstrip
+from modbench.experiments.filmstrip import _Unrenderable, filmstrips, policy_run_problem, run_key
 from modbench.experiments.store import LOCK_FILE, POLICY_FILE, locked_results
 from modbench.learn.checkpoint import RUN_FILE
 from modbench.learn.ddpg import DDPGConfig, Policy
 from modbench.learn.policies import load_policy, save_policy
 from modbench.mddpg.repository import DESCRIPTOR, ModuleDescriptor, ModuleRepository
-from modbench.reporting import filmstrip
-from modbench.reporting.filmstrip import _Unrenderable, filmstrips, policy_run_problem, run_key
 
 TASK = "modbench/ToyReach-v0"
 

@@ -3,10 +3,13 @@
 The runner keeps each run's final policy (``policy.safetensors``, ``modbench.learn.policies``). A
 filmstrip replays it on the first test episode of a fresh evaluation environment seeded as the
 run's (``training.eval_seed``), with the task's offscreen renderer, and keeps every
-``FRAME_EVERY``-th frame and the last. Nothing is trained again.
+``FRAME_EVERY``-th frame and the last. Nothing is trained again. The runner renders the filmstrip
+of each arm's first finished run once the matrix's runs are done (``record_filmstrips``) and keeps
+it in the run's folder (``filmstrip.png`` and ``filmstrip.json``, its note), where it is committed
+with the run; the report only reads it (``recorded_filmstrip``).
 
-Rendering runs in a child process (``python -m modbench.reporting.filmstrip``), so that a GL driver that
-fails or crashes costs the filmstrips and not the report: first with ``MUJOCO_GL=egl``, then
+Rendering runs in a child process (``python -m modbench.experiments.filmstrip``), so that a GL driver
+that fails or crashes costs the filmstrips and not the runs: first with ``MUJOCO_GL=egl``, then
 ``osmesa`` for what egl could not render. A run without a kept policy, or a task without an
 ``rgb_array`` renderer, gets a note saying so instead of frames; so does a policy that records
 another run than the folder's (``policy_run_problem``: a file copied from another arm). A policy
@@ -27,7 +30,7 @@ from typing import Any
 
 import numpy as np
 
-from modbench.core.files import read_json
+from modbench.core.files import atomic_write_bytes, read_json, write_json
 from modbench.core.records import config_digest
 from modbench.experiments.store import CONFIG_FILE, POLICY_FILE
 
@@ -75,11 +78,45 @@ def filmstrips(run_dirs: list[Path]) -> dict[Path, Filmstrip]:
     return out
 
 
+FILMSTRIP_IMAGE = "filmstrip.png"  # in a run's folder: the strip the runner rendered
+FILMSTRIP_NOTE = "filmstrip.json"  # beside it: {"note": what it shows, or why there is none}
+DATA_URI = "data:image/png;base64,"
+
+
+def record_filmstrips(run_dirs: list[Path]) -> None:
+    """Render the filmstrip of each of ``run_dirs`` that has a kept policy and no recorded
+    filmstrip yet, and keep it in the run's folder (``FILMSTRIP_IMAGE``, ``FILMSTRIP_NOTE``)."""
+    todo = [d for d in run_dirs if (d / POLICY_FILE).is_file() and not (d / FILMSTRIP_NOTE).is_file()]
+    for run_dir, strip in (filmstrips(todo) if todo else {}).items():
+        if strip.image is not None:
+            atomic_write_bytes(
+                run_dir / FILMSTRIP_IMAGE, base64.b64decode(strip.image.removeprefix(DATA_URI))
+            )
+        write_json(run_dir / FILMSTRIP_NOTE, {"note": strip.note, "image": strip.image is not None})
+
+
+def recorded_filmstrip(run_dir: Path) -> Filmstrip:
+    """The filmstrip the runner kept in ``run_dir`` (read only), or why there is none."""
+    record = read_json(run_dir / FILMSTRIP_NOTE)
+    if not isinstance(record, dict) or not isinstance(record.get("note"), str):
+        agent = (read_json(run_dir / CONFIG_FILE) or {}).get("agent", "?")
+        return Filmstrip(
+            None,
+            f"no filmstrip in {run_dir.name}: the runner renders one from a run's kept policy once "
+            f"its matrix is done; agent {agent} keeps none if its actor is not a plain policy network "
+            "(the multi-task baselines, sb3_ddpg_her), nor do runs committed without their policy",
+        )
+    image = run_dir / FILMSTRIP_IMAGE
+    if not record.get("image") or not image.is_file():
+        return Filmstrip(None, record["note"])
+    return Filmstrip(DATA_URI + base64.b64encode(image.read_bytes()).decode("ascii"), record["note"])
+
+
 def _render_in_child(run_dirs: list[Path], backend: str) -> list[dict[str, Any]]:
     env = {**os.environ, "MUJOCO_GL": backend, "PYOPENGL_PLATFORM": backend}
     try:
         done = subprocess.run(
-            [sys.executable, "-m", "modbench.reporting.filmstrip"],
+            [sys.executable, "-m", "modbench.experiments.filmstrip"],
             input=json.dumps([str(d) for d in run_dirs]),
             capture_output=True,
             text=True,

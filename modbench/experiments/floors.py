@@ -5,9 +5,13 @@ the goal near the object now and then, so a policy that does nothing scores that
 ``trivial_floor`` measures it from seeded resets; task success is then shown above the floor with
 ``modbench.analysis.metrics.floor_adjusted``. Measuring costs one reset per sample (a few ms for
 Gymnasium-Robotics and the toy tasks, about 1.3 s for robosuite), so the number of resets depends
-on the simulator (``RESETS_BY_SIMULATOR``) and is recorded with the value. ``cached_floors`` keeps
-the measurements in ``floors.json`` in a results folder, keyed by task id, resets and seed, so a
-second report (or the runner, which may write the same file) does not measure again.
+on the simulator (``RESETS_BY_SIMULATOR``) and is recorded with the value.
+
+The runner measures the floors of a matrix's target tasks once, while it holds the results
+folder's lock and before it trains (``measure_floors``), and keeps them in the folder's
+``floors.json``, keyed by task id, resets and seed. The report only reads them
+(``recorded_floors``): it starts no simulator, and a folder without a measurement says how to get
+one.
 """
 
 from __future__ import annotations
@@ -49,7 +53,7 @@ def trivial_floor(task_id: str, resets: int = DEFAULT_RESETS, seed: int = SEED) 
 
 
 def default_resets(task_id: str) -> int:
-    """The number of resets ``cached_floors`` measures ``task_id`` with: its simulator's default."""
+    """The number of resets ``measure_floors`` measures ``task_id`` with: its simulator's default."""
     from modbench.core.registry import task_spec
     from modbench.experiments.builtins import load_builtin_tasks
 
@@ -92,7 +96,18 @@ def read_floors(folder: Path) -> dict[str, Floor]:
     return out
 
 
-def cached_floors(task_ids: list[str], folder: Path, seed: int = SEED) -> dict[str, Floor]:
+def recorded_floors(task_ids: list[str], folder: Path, seed: int = SEED) -> dict[str, Floor]:
+    """The floor of each task id as ``folder/floors.json`` records it (at ``seed``, whatever the
+    resets); one not recorded is a ``Floor`` with ``floor`` None and how to measure it."""
+    known = {(f.task, f.seed): f for f in read_floors(folder).values() if f.floor is not None}
+    return {
+        task_id: known.get((task_id, seed))
+        or Floor(task_id, None, 0, seed, error=f"not measured in {folder} (modbench run measures it)")
+        for task_id in dict.fromkeys(task_ids)
+    }
+
+
+def measure_floors(task_ids: list[str], folder: Path, seed: int = SEED) -> dict[str, Floor]:
     """The floor of each task id, from ``folder/floors.json`` or measured (and added to it).
 
     Each task is measured with ``default_resets`` resets. A task that cannot be made (its
