@@ -15,6 +15,8 @@ SOURCES = {
     "modbench/FetchPush-v0:push",
     "modbench/FetchPickAndPlace-v0:reach_object",
     "modbench/FetchPickAndPlace-v0:carry",
+    "modbench/MetaWorldReach-v0:reach",  # the other simulators' reach modules: cross-simulator sources
+    "modbench/RobosuiteReach-v0:reach",
 }
 
 
@@ -23,13 +25,14 @@ def test_shipped_repository_holds_the_source_tasks_modules():
     assert {d.ref for d in descriptors} == SOURCES
     for d in descriptors:
         ModuleRepository(SHIPPED).load(d.id)  # every sha256 checks out
-        if d.skill == "reach" and d.simulator == "gymnasium-robotics":
+        if d.skill == "reach" and d.simulator in ("gymnasium-robotics", "metaworld", "robosuite"):
             assert d.final_success >= 0.9, d.id
 
 
 def test_repo_ls_and_similarity_on_the_shipped_repository():
     ls = subprocess.run([sys.executable, "-m", "modbench", "repo", "ls"], capture_output=True, text=True)
-    assert ls.returncode == 0 and "6 module(s)" in ls.stdout
+    assert ls.returncode == 0 and f"{len(SOURCES)} module(s)" in ls.stdout
+    assert "MetaWorldReach-v0" in ls.stdout and "RobosuiteReach-v0" in ls.stdout
     sim = subprocess.run(
         [sys.executable, "-m", "modbench", "similarity", "modbench/FetchPush-v0"],
         capture_output=True,

@@ -6,6 +6,7 @@ import importlib.util
 import json
 import pathlib
 import shutil
+import subprocess
 
 import pytest
 
@@ -89,3 +90,21 @@ def test_pasting_replaces_a_stale_table_in_its_scenarios_section_only_and_refuse
         paste([heading, "no tables here"], report, "s1")
     with pytest.raises(SystemExit, match="needs one '## ' heading with"):
         paste(stale, report, "s3")
+
+
+@pytest.mark.skipif(
+    shutil.which("pdftotext") is None, reason="needs poppler's pdftotext (make test installs it)"
+)
+def test_the_campaign_reports_first_page_holds_the_figure_and_the_headline_table():
+    """Page 1 of the committed Scenario 2 report: the task-success figure and every arm's headline
+    row (the last of them, the reference, included), before any method text."""
+    pdf = REFERENCE / "thesis-campaign" / "s2" / "report.pdf"
+    page = subprocess.run(["pdftotext", "-f", "1", "-l", "1", str(pdf), "-"], capture_output=True,
+                          text=True, check=True).stdout  # fmt: skip
+    images = subprocess.run(["pdfimages", "-list", "-f", "1", "-l", "1", str(pdf)], capture_output=True,
+                            text=True, check=True).stdout  # fmt: skip
+    assert sum(" image " in line for line in images.splitlines()) >= 1  # the curves
+    assert "Scenario thesis-s2" in page and "Decision over seeds" in page
+    arms = {run["arm"] for run in json.loads((pdf.parent / "metrics.json").read_text())["runs"]}
+    assert all(arm in page for arm in arms) and "(the reference)" in page
+    assert "How to read this report" not in page and "Time to 60%" not in page  # the method text comes later
