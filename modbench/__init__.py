@@ -23,6 +23,7 @@ if TYPE_CHECKING:
     from modbench.reporting.build import Outputs
 
 from modbench.core.provenance import VERSION as __version__
+
 __all__ = ["__version__", "load_results", "report", "run_matrix"]
 
 
