@@ -39,9 +39,10 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from modbench.core.errors import SpecError
+from modbench.core.errors import ModbenchError, SpecError
 from modbench.core.features import CANONICAL_TABLE_ANCHOR, FEATURES_BY_NAME, FeatureLayout
 from modbench.core.files import read_regular
+from modbench.core.sourcefiles import import_source, module_name
 
 
 class ConditionModule(Protocol):
@@ -253,20 +254,10 @@ def _import_file(path: Path, shown: str) -> Any:
         raise SpecError(f"{shown}: no such file {str(path)!r}") from None
     except OSError as error:
         raise SpecError(f"{shown}: {str(path)!r} cannot be read ({error.strerror or error})") from None
-    digest, stem = hashlib.sha256(source).hexdigest(), re.sub(r"\W", "_", path.stem)
-    name = f"modbench_condition_{digest[:16]}_{stem}"
+    name = module_name("modbench_condition", hashlib.sha256(source).hexdigest(), path)
     if name in sys.modules:
         return sys.modules[name]
-    spec = importlib.util.spec_from_file_location(name, path)
-    assert spec is not None
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[name] = module
     try:
-        exec(compile(source, str(path), "exec"), module.__dict__)  # noqa: S102 - the user's own file
-    except SyntaxError as error:
-        sys.modules.pop(name, None)
-        raise SpecError(f"{shown}: SyntaxError at line {error.lineno}: {error.msg}") from None
-    except Exception as error:  # noqa: BLE001 - whatever the file raised, as one line
-        sys.modules.pop(name, None)
-        raise SpecError(f"{shown}: importing {str(path)!r} raised {type(error).__name__}: {error}") from None
-    return module
+        return import_source(path, source, name, shown)
+    except ModbenchError as error:  # a decomposition's error: a spec error, as the others here
+        raise SpecError(str(error)) from None

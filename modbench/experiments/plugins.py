@@ -23,7 +23,6 @@ import importlib.util
 import os
 import re
 import sys
-import traceback
 from collections.abc import Iterable
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -34,6 +33,7 @@ from modbench.core.decompose import known_skills
 from modbench.core.errors import ModbenchError
 from modbench.core.files import read_regular
 from modbench.core.named import LOADING_PLUGIN, PluginLoad
+from modbench.core.sourcefiles import import_source, module_name, one_line
 from modbench.core.validate import is_plain_name
 
 _MODULE_NAME = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*(\.[A-Za-z_][A-Za-z0-9_]*)*$")
@@ -107,7 +107,9 @@ def load_plugin(name: str, base: Path, where: str) -> Plugin:
         if is_module_name(name):
             _import_module(name, shown)
         else:
-            _import_file(Path(location), source, digest, shown)
+            import_source(
+                Path(location), source, module_name("modbench_plugin", digest, Path(location)), shown
+            )
     finally:
         LOADING_PLUGIN.reset(token)
     agents = tuple(n for kind, n in load.registered if kind == "agent")
@@ -200,36 +202,4 @@ def _import_module(name: str, shown: str) -> None:
         raise ModbenchError(f"{shown}: {error}") from None
     except Exception as error:  # noqa: BLE001 - whatever the plugin raised, as one line
         sys.modules.pop(name, None)
-        raise ModbenchError(f"{shown}: {_one_line(error, None)}") from None
-
-
-def _import_file(path: Path, source: bytes, digest: str, shown: str) -> None:
-    stem = re.sub(r"\W", "_", path.stem)
-    module_name = f"modbench_plugin_{digest[:16]}_{stem}"
-    spec = importlib.util.spec_from_file_location(module_name, path)
-    assert spec is not None
-    module = importlib.util.module_from_spec(spec)
-    try:
-        code = compile(source, str(path), "exec")
-    except SyntaxError as error:
-        raise ModbenchError(f"{shown}: SyntaxError at line {error.lineno}: {error.msg}") from None
-    except ValueError as error:  # a null byte
-        raise ModbenchError(f"{shown}: not Python source ({error})") from None
-    sys.modules[module_name] = module  # dataclasses and typing.get_type_hints look the module up
-    try:
-        exec(code, module.__dict__)  # the very bytes the sha256 covers
-    except ModbenchError as error:
-        sys.modules.pop(module_name, None)
-        raise ModbenchError(f"{shown}: {error}") from None
-    except Exception as error:  # noqa: BLE001 - whatever the plugin raised, as one line
-        sys.modules.pop(module_name, None)
-        raise ModbenchError(f"{shown}: {_one_line(error, str(path))}") from None
-
-
-def _one_line(error: BaseException, filename: str | None) -> str:
-    """``error`` as one line: its type, the plugin's line that raised it (when known), its message."""
-    frames = [f for f in traceback.extract_tb(error.__traceback__) if f.filename == filename]
-    at = f" at line {frames[-1].lineno}" if frames else ""
-    message = " ".join(str(error).split())
-    kind = f"{type(error).__name__}{at} when imported"
-    return f"{kind}: {message}" if message else kind
+        raise ModbenchError(f"{shown}: {one_line(error, None)}") from None
