@@ -175,30 +175,8 @@ class _MetaInitAgent(LearnerAgent):
         started = time.perf_counter()
         sources = pretraining.open_sources(self.own.pretraining, task_id, seed)
         try:
-            cycles = self.own.pretraining.cycles_per_source(self.name, budget)
-            iterations = cycles // self.own.inner_cycles
-            if iterations < 1:
-                raise ModbenchError(
-                    f"{self.name}: {cycles} pre-training cycle(s) per source is less than inner_cycles "
-                    f"= {self.own.inner_cycles}; raise pretrain_epochs or lower inner_cycles"
-                )
-            learners = [
-                pretraining.canonical_learner(
-                    s.spec,
-                    s.reward_fn,
-                    self.config,
-                    seed * 1000 + 100 + i,
-                    self.device,
-                    transitions=iterations
-                    * self.own.inner_cycles
-                    * budget.episodes_per_cycle
-                    * s.spec.max_episode_steps,
-                )  # fmt: skip
-                for i, s in enumerate(sources)
-            ]
-            shared = learners[0].policy
-            for learner in learners[1:]:  # one pair of normalizers for every source
-                learner.policy.obs_norm, learner.policy.goal_norm = shared.obs_norm, shared.goal_norm
+            iterations = self._iterations(budget)
+            learners = self._source_learners(sources, iterations, budget, seed)
             controllers = [
                 pretraining.CanonicalController(lr, s.spec) for lr, s in zip(learners, sources, strict=True)
             ]
@@ -206,21 +184,9 @@ class _MetaInitAgent(LearnerAgent):
                 task_spec(task_id), learners[0].buffer.reward_fn, self.config, seed, self.device, 1
             )
             meta = MetaParameters(init)
-            optimizer = (
-                torch.optim.SGD(meta.parameters(), lr=self.own.meta_lr)
-                if self.own.meta_optimizer == "sgd"
-                else torch.optim.Adam(meta.parameters(), lr=self.own.meta_lr)
+            updates = self._meta_iterations(
+                meta, sources, learners, controllers, iterations, budget, seed, batch
             )
-            rng = pretraining.explore_rng(seed)
-            updates = 0
-            for _ in range(iterations):
-                per_task = []
-                for source, learner, controller in zip(sources, learners, controllers, strict=True):
-                    meta.load_into(learner)
-                    for _ in range(self.own.inner_cycles):
-                        updates += pretraining.train_cycle(source, learner, controller, rng, budget, batch)
-                    per_task.append(self._meta_gradient(meta, learner, batch))
-                apply_meta_gradient(meta.parameters(), mean_gradients(per_task), optimizer)
             for learner in learners:  # the sources' success at theta itself
                 meta.load_into(learner)
             success = {
@@ -235,6 +201,73 @@ class _MetaInitAgent(LearnerAgent):
         finally:
             for source in sources:
                 source.close()
+
+    def _iterations(self, budget: Budget) -> int:
+        """The meta-iterations the pre-training budget affords: its cycles per source over
+        ``inner_cycles`` (refused below 1)."""
+        cycles = self.own.pretraining.cycles_per_source(self.name, budget)
+        iterations = cycles // self.own.inner_cycles
+        if iterations < 1:
+            raise ModbenchError(
+                f"{self.name}: {cycles} pre-training cycle(s) per source is less than inner_cycles "
+                f"= {self.own.inner_cycles}; raise pretrain_epochs or lower inner_cycles"
+            )
+        return iterations
+
+    def _source_learners(
+        self, sources: list[pretraining.SourceTask], iterations: int, budget: Budget, seed: int
+    ) -> list[DDPGLearner]:
+        """One learner per source, its replay sized for its share of the budget, every one
+        normalizing with the first's pair of normalizers (statistics of every source's data)."""
+        learners = [
+            pretraining.canonical_learner(
+                s.spec,
+                s.reward_fn,
+                self.config,
+                seed * 1000 + 100 + i,
+                self.device,
+                transitions=iterations
+                * self.own.inner_cycles
+                * budget.episodes_per_cycle
+                * s.spec.max_episode_steps,
+            )  # fmt: skip
+            for i, s in enumerate(sources)
+        ]
+        shared = learners[0].policy
+        for learner in learners[1:]:  # one pair of normalizers for every source
+            learner.policy.obs_norm, learner.policy.goal_norm = shared.obs_norm, shared.goal_norm
+        return learners
+
+    def _meta_iterations(
+        self,
+        meta: MetaParameters,
+        sources: list[pretraining.SourceTask],
+        learners: list[DDPGLearner],
+        controllers: list[pretraining.CanonicalController],
+        iterations: int,
+        budget: Budget,
+        seed: int,
+        batch: int,
+    ) -> int:
+        """The meta-iterations (the module docstring): each source's learner set to theta and
+        trained ``inner_cycles`` cycles, then the outer step on the mean meta-gradient. Returns the
+        updates made."""
+        optimizer = (
+            torch.optim.SGD(meta.parameters(), lr=self.own.meta_lr)
+            if self.own.meta_optimizer == "sgd"
+            else torch.optim.Adam(meta.parameters(), lr=self.own.meta_lr)
+        )
+        rng = pretraining.explore_rng(seed)
+        updates = 0
+        for _ in range(iterations):
+            per_task = []
+            for source, learner, controller in zip(sources, learners, controllers, strict=True):
+                meta.load_into(learner)
+                for _ in range(self.own.inner_cycles):
+                    updates += pretraining.train_cycle(source, learner, controller, rng, budget, batch)
+                per_task.append(self._meta_gradient(meta, learner, batch))
+            apply_meta_gradient(meta.parameters(), mean_gradients(per_task), optimizer)
+        return updates
 
     def _meta_gradient(self, meta: MetaParameters, learner: DDPGLearner, batch: int) -> list[torch.Tensor]:
         raise NotImplementedError

@@ -114,9 +114,6 @@ class Pretraining:
             )
         return total // len(self.sources)
 
-    def settings(self) -> dict[str, Any]:
-        return {"sources": list(self.sources), "pretrain_epochs": self.epochs, "pretrain_cycles": self.cycles}
-
 
 @dataclass(frozen=True)
 class PretrainingSettings(AgentSettings):

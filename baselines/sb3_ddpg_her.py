@@ -27,8 +27,8 @@ from modbench.learn.agents import Agent, Budget, EvalPoint, TargetRun
 from modbench.learn.training import eval_seed, evaluate
 
 
-class _PredictController:
-    """Lets the shared evaluation drive an SB3 model."""
+class _SB3Controller:
+    """The ``Controller`` of an SB3 model: lets the shared evaluation drive it."""
 
     def __init__(self, model: Any) -> None:
         self.model = model
@@ -81,7 +81,7 @@ class SB3DDPGHerAgent(Agent):
             seed=seed, device=self.device, verbose=0,
         )  # fmt: skip
         composer = Composer(spec)
-        controller = _PredictController(model)
+        controller = _SB3Controller(model)
         eval_env.reset(seed=eval_seed(seed))
         start = time.perf_counter()
         curve: list[EvalPoint] = []

@@ -26,7 +26,7 @@ from modbench.experiments.store import (
     CURVE_FILE,
     DONE_FILE,
     LOG_FILE,
-    finished_curve,
+    read_run,
 )
 
 MIGRATED = (
@@ -52,7 +52,7 @@ def migrate(run_dir: Path) -> bool:
     write_json(run_dir / CONFIG_FILE, config)
     atomic_write_text(run_dir / LOG_FILE, "no log was kept by the writer of this run\n")
     atomic_write_text(run_dir / DONE_FILE, "done\n")
-    finished_curve(run_dir)  # the store reads it as a finished run
+    read_run(run_dir)  # the store reads it as a finished run
     return True
 
 

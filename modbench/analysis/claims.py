@@ -34,8 +34,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from modbench.analysis.measures import own_auc
+from modbench.analysis.metric_table import MetricRow, find_row
 from modbench.analysis.results import TASK, ArmCurves, ResultSet, ScenarioInfo
-from modbench.analysis.rows import MetricRow, find_row, own_auc
 from modbench.analysis.stats import MIN_SEEDS_FOR_CI, interval_label, seed_interval
 
 HELD, NOT_HELD, NOT_MEASURED = "held", "not held", "not yet measured"
@@ -102,9 +103,9 @@ LOWER_BOUND, UPPER_BOUND = "(at least this)", "(at most this)"  # in ttt_reducti
 def _protocol(results: ResultSet, scenario: str, arms: list[str]) -> set[str]:
     """The budgets (without their epochs: arms may have caps of their own) ``arms`` ran at."""
     return {
-        repr(sorted((k, v) for k, v in (c.get("budget") or {}).items() if k != "epochs"))
-        for c in results.configs
-        if c.get("scenario") == scenario and c.get("arm") in arms
+        repr(sorted((k, v) for k, v in run.config["budget"].items() if k != "epochs"))
+        for run in results.runs
+        if run.scenario == scenario and run.arm in arms
     }
 
 

@@ -36,8 +36,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from modbench.analysis.metric_table import MetricRow
 from modbench.analysis.results import ResultSet
-from modbench.analysis.rows import MetricRow
 from modbench.core.errors import ModbenchError
 from modbench.core.files import read_json, read_regular_text
 from modbench.experiments.store import MATRIX_FILE
@@ -97,7 +97,7 @@ def gated_rows(rows: list[MetricRow]) -> list[MetricRow]:
 def reference_document(rows: list[MetricRow], results: ResultSet, command: str) -> dict[str, Any]:
     """The reference of ``rows`` measured in ``results``: its matrix, the command, the commits and
     the protocol (budget and seeds, and the arms' own budgets and seeds where the matrix has any)."""
-    commits = sorted({str((p.get("git") or {}).get("commit")) for p in results.provenance})
+    commits = sorted({str((run.provenance.get("git") or {}).get("commit")) for run in results.runs})
     manifest = read_json(results.root / MATRIX_FILE)
     per_arm = {
         k: manifest[k] for k in ("arm_budget", "arm_seeds") if isinstance(manifest, dict) and manifest.get(k)

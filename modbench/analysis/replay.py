@@ -35,17 +35,12 @@ from statistics import NormalDist
 from typing import Any
 
 from modbench.analysis.claims import NOT_MEASURED, Claim, thesis_claims
+from modbench.analysis.metric_table import metric_rows
 from modbench.analysis.results import load_result_set
-from modbench.analysis.rows import RunRow, metric_rows, run_rows
-from modbench.core.files import read_json
+from modbench.analysis.run_table import RunRow, run_rows
 from modbench.core.records import KEY_FIELDS
 from modbench.experiments.floors import recorded_floors
-from modbench.experiments.store import (
-    DONE_FILE,
-    PROVENANCE_FILE,
-    CorruptRunError,
-    read_finished_run,
-)
+from modbench.experiments.store import RunRecord, read_run, read_runs
 
 IDENTICAL, WITHIN_NOISE, DIFFERENT, NO_ORIGINAL = "identical", "within noise", "different", "no original"
 NOISE_ALPHA = 0.05  # family-wise: over every success rate a replay compares
@@ -153,24 +148,13 @@ def match_key(config: dict[str, Any]) -> str:
     return json.dumps(keyed, sort_keys=True, default=str)
 
 
-@dataclass(frozen=True)
-class _Original:
-    folder: Path
-    rows: list[dict[str, float]]
-    provenance: dict[str, Any]
-
-
-def _originals(folders: list[Path]) -> dict[str, _Original]:
-    """Every sound finished run of ``folders`` by its ``match_key`` (the first folder wins)."""
-    found: dict[str, _Original] = {}
+def _originals(folders: list[Path]) -> dict[str, RunRecord]:
+    """Every sound finished run of ``folders`` by its ``match_key`` (the first folder wins; a
+    corrupted one is left out: the original's own report names it, it cannot be replayed)."""
+    found: dict[str, RunRecord] = {}
     for folder in folders:
-        for done in sorted(folder.glob(f"*/{DONE_FILE}")):
-            try:
-                config, rows = read_finished_run(done.parent)
-            except CorruptRunError:
-                continue  # the original's own report names it; it cannot be replayed
-            provenance = read_json(done.parent / PROVENANCE_FILE) or {}
-            found.setdefault(match_key(config), _Original(done.parent, rows, provenance))
+        for record in read_runs(folder)[0].values():
+            found.setdefault(match_key(record.config), record)
     return found
 
 
@@ -179,35 +163,35 @@ def replay_rows(run_dirs: list[Path], folders: list[Path]) -> list[ReplayRow]:
     originals = _originals(folders)
     out = []
     for run_dir in run_dirs:
-        config, rows = read_finished_run(run_dir)
-        provenance = read_json(run_dir / PROVENANCE_FILE) or {}
-        original = originals.get(match_key(config))
+        run = read_run(run_dir)
+        rows, provenance = run.rows, run.provenance
+        original = originals.get(match_key(run.config))
         if original is None:
-            match, before = CurveMatch(NO_ORIGINAL, 0, 0.0, 0.0, None), _Original(Path(), [], {})
+            match = CurveMatch(NO_ORIGINAL, 0, 0.0, 0.0, None)
         else:
-            match = compare_curves(rows, original.rows, int(config["budget"]["test_episodes"]))
-            before = original
+            match = compare_curves(rows, original.rows, run.budget.test_episodes)
+        before_provenance = original.provenance if original is not None else {}
         out.append(
             ReplayRow(
-                key=run_dir.name,
-                scenario=config["scenario"],
-                arm=config["arm"],
-                seed=int(config["seed"]),
-                original=str(before.folder) if original is not None else "",
+                key=run.key,
+                scenario=run.scenario,
+                arm=run.arm,
+                seed=run.seed,
+                original=str(original.run_dir) if original is not None else "",
                 verdict=match.verdict,
                 evaluations=match.evaluations,
                 largest_gap=match.largest_gap,
                 band=match.band,
                 first_difference=match.first_difference,
                 cpu=_cpu(provenance),
-                original_cpu=_cpu(before.provenance) if original is not None else "",
-                packages_differ=_packages_differ(before.provenance, provenance)
+                original_cpu=_cpu(before_provenance) if original is not None else "",
+                packages_differ=_packages_differ(before_provenance, provenance)
                 if original is not None
                 else (),
-                original_commit=_commit(before.provenance),
+                original_commit=_commit(before_provenance),
                 commit=_commit(provenance),
                 success=_success(rows),
-                original_success=_success(before.rows),
+                original_success=_success(original.rows) if original is not None else (),
             )
         )
     return out

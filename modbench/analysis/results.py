@@ -1,9 +1,10 @@
 """From a results folder to metric tables: the one place where runs become arrays.
 
 ``load_result_set`` reads a results folder written by the runner (``matrix.json`` says which runs
-it should hold; every finished run has a ``curve.csv``) into one ``ArmCurves`` per scenario and
-arm, with curves of shape ``(n_runs, n_points)``, and lists the runs that are missing (never run,
-failed, corrupted). ``modbench.analysis.rows`` turns these arrays into metric tables.
+it should hold; each finished run is read by ``modbench.experiments.store.read_run``) into one
+``ArmCurves`` per scenario and arm, with curves of shape ``(n_runs, n_points)``, and lists the runs
+that are missing (never run, failed, corrupted). ``modbench.analysis.metric_table`` and the other
+``*_table`` modules turn these arrays into metric tables.
 
 Runs ended early by the budget's stop rule (``stop_at_success``) have fewer evaluations than the
 others. The arrays keep one grid per arm, a stopped run's last evaluation carried forward to the
@@ -20,7 +21,6 @@ modules and graph) and its name: two arms compare a module only when all three a
 
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -28,23 +28,23 @@ from typing import Any
 import numpy as np
 
 from modbench.analysis import metrics
+from modbench.core.budget import Budget
 from modbench.core.errors import ModbenchError
 from modbench.core.files import read_json
-from modbench.core.records import STOP_RULE, stopped_early
+from modbench.core.records import STOP_RULE
 from modbench.core.spec import TaskSpec
 from modbench.core.validate import is_plain_name
 from modbench.experiments.scenarios import THESIS_KEYS, ThesisRole
 from modbench.experiments.store import (
-    CONFIG_FILE,
     DONE_FILE,
     ERROR_FILE,
     MATRIX_FILE,
-    PROVENANCE_FILE,
-    RUN_INFO_FILE,
     CorruptRunError,
-    column_problems,
-    finished_curve,
+    RunRecord,
+    arm_column_problems,
+    failure_of,
     is_results_folder,
+    read_run,
     stand_in,
 )
 
@@ -82,7 +82,7 @@ class ArmCurves:
     pretraining_steps: np.ndarray  # (n_runs,) env steps spent on source tasks before the target (0: none)
     evaluated: np.ndarray  # (n_runs,) evaluations each run has; its later columns are carried forward
     stopped: np.ndarray  # (n_runs,) bool: ended before the budget's last epoch by the stop rule
-    stop_at: float | None = None  # the stop rule's test success level (None: no stop rule)
+    budget: Budget = field(default_factory=Budget)  # the budget its runs ran at (the first run's)
     #: module name -> (n_runs, n_points) fraction of test episodes it handed over from behind the
     #: object (``behind/<module>`` columns; modules of tasks with an object, runs that record it)
     behind: dict[str, np.ndarray] = field(default_factory=dict)
@@ -126,10 +126,16 @@ class ArmCurves:
         """What identifies module ``name`` of this arm: task, decomposition content and name."""
         return (self.task, self.modules_digest, name)
 
-    def reached_at_end(self, name: str, threshold: float) -> np.ndarray:
-        """``(n_runs,)`` bool: runs the stop rule ended at a test success level ``>= threshold``."""
-        at_or_above = name == TASK and self.stop_at is not None and self.stop_at >= threshold
-        return self.stopped & at_or_above
+    @property
+    def stop_at(self) -> float | None:
+        """The stop rule's test success level (None: no stop rule)."""
+        return self.budget.stop_at_success
+
+    def reached_at_end(self, name: str, threshold: float, window: int) -> np.ndarray:
+        """``(n_runs,)`` bool: runs the stop rule ended having reached ``threshold`` by the reading of
+        time to threshold over ``window`` evaluations (``Budget.stop_counts_as_reaching``)."""
+        counts = name == TASK and self.budget.stop_counts_as_reaching(threshold, window)
+        return self.stopped & counts
 
 
 @dataclass(frozen=True)
@@ -170,8 +176,7 @@ class ResultSet:
     scenarios: list[ScenarioInfo]
     arms: dict[tuple[str, str], ArmCurves]
     missing: list[MissingRun]
-    configs: list[dict[str, Any]]
-    provenance: list[dict[str, Any]]
+    runs: list[RunRecord]  # the finished runs its figures read, in the order of the matrix
     notes: list[str] = field(default_factory=list)
     replays: tuple[Path, ...] = ()  # results folders whose runs these replay (``modbench.analysis.replay``)
 
@@ -196,13 +201,13 @@ def load_result_set(root: Path) -> ResultSet:
         ]
     else:
         expected = manifest["runs"]
-    runs: dict[tuple[str, str], list[_FinishedRun]] = {}
-    missing, configs, provenance = [], [], []
-    finished_runs: list[tuple[dict[str, Any], _FinishedRun]] = []
+    runs: dict[tuple[str, str], list[RunRecord]] = {}
+    missing: list[MissingRun] = []
+    expected_of: dict[Path, dict[str, Any]] = {}  # a finished run's folder -> its entry in expected
     for run in expected:
         run_dir = root / run["key"]
         reason = None
-        cap = _cap_of(manifest, run["arm"]) if manifest is not None else None
+        cap = _arm_budget(manifest, run["arm"]).epochs if manifest is not None else None
         if not (run_dir / DONE_FILE).exists() and cap is not None:
             standing = stand_in(root, run["key"], cap)
             if standing is not None:
@@ -213,38 +218,29 @@ def load_result_set(root: Path) -> ResultSet:
                 run_dir = standing
         if (run_dir / DONE_FILE).exists():
             try:
-                rows = finished_curve(run_dir)
-                config = json.loads((run_dir / CONFIG_FILE).read_text(encoding="utf-8"))
+                record = read_run(run_dir)
             except CorruptRunError as error:
                 reason = f"corrupted ({error}); rerun the matrix to redo it"
             else:
-                info = read_json(run_dir / RUN_INFO_FILE) or {}
-                pretraining = int((info.get("pretraining") or {}).get("env_steps_total", 0))
-                decomposition = str(info.get("decomposition") or "")
-                finished = _FinishedRun(int(run["seed"]), config, rows, pretraining, run_dir, decomposition)
-                runs.setdefault((run["scenario"], run["arm"]), []).append(finished)
-                finished_runs.append((run, finished))
-        elif (run_dir / ERROR_FILE).exists():
-            first = (run_dir / ERROR_FILE).read_text(encoding="utf-8", errors="replace").strip().splitlines()
-            reason = f"failed: {first[0] if first else 'no message'} (see {run_dir / ERROR_FILE})"
+                runs.setdefault((run["scenario"], run["arm"]), []).append(record)
+                expected_of[record.run_dir] = run
+        elif (failure := failure_of(run_dir)) is not None:
+            reason = f"failed: {failure} (see {run_dir / ERROR_FILE})"
         else:
             reason = "not run (or still running)"
         if reason is not None:
             missing.append(MissingRun(run["key"], run["scenario"], run["arm"], int(run["seed"]), reason))
-    lacking: dict[Path, str] = {}  # runs without module columns the other runs of their arm have
-    for found in runs.values():
-        lacking.update(column_problems({r.run_dir: r.rows for r in found}))
-    for run, finished in finished_runs:
-        if finished.run_dir in lacking:
-            reason = (
-                f"corrupted ({finished.run_dir}: {lacking[finished.run_dir]}); rerun the matrix to redo it"
-            )
+    # runs without module columns the other runs of their arm have
+    lacking = {
+        path: problem for found in runs.values() for path, problem in arm_column_problems(found).items()
+    }
+    for path, run in expected_of.items():  # in the order of the expected runs
+        if path in lacking:
+            reason = f"corrupted ({path}: {lacking[path]}); rerun the matrix to redo it"
             missing.append(MissingRun(run["key"], run["scenario"], run["arm"], int(run["seed"]), reason))
-            group = (run["scenario"], run["arm"])
-            runs[group] = [r for r in runs[group] if r is not finished]
-        else:
-            configs.append(finished.config)
-            provenance.append(read_json(finished.run_dir / PROVENANCE_FILE) or {})
+    runs = {group: [r for r in found if r.run_dir not in lacking] for group, found in runs.items()}
+    records = [r for found in runs.values() for r in found]
+    records.sort(key=lambda r: list(expected_of).index(r.run_dir))
     arms = {}
     for (scenario, arm), found in sorted(runs.items()):
         if not found:
@@ -268,20 +264,19 @@ def load_result_set(root: Path) -> ResultSet:
     else:
         scenarios = _scenarios_from(arms)
         name, description = root.name, ""
-        budget = configs[0]["budget"] if configs else {}
+        budget = records[0].config["budget"] if records else {}
         seeds = tuple(sorted({s for a in arms.values() for s in a.seeds}))
         replays = ()
     return ResultSet(
-        root, name, description, budget, seeds, scenarios, arms, missing, configs, provenance, notes,
+        root, name, description, budget, seeds, scenarios, arms, missing, records, notes,
         tuple(f for f in replays if is_results_folder(f)),
     )  # fmt: skip
 
 
-def _cap_of(manifest: dict[str, Any], arm: str) -> int | None:
-    """The epoch cap of ``arm``'s runs in a matrix manifest (its ``arm_budget``, else ``budget``)."""
-    budget = {**(manifest.get("budget") or {}), **((manifest.get("arm_budget") or {}).get(arm) or {})}
-    epochs = budget.get("epochs")
-    return epochs if isinstance(epochs, int) else None
+def _arm_budget(manifest: dict[str, Any], arm: str) -> Budget:
+    """The budget of ``arm``'s runs in a matrix manifest (checked by ``_manifest_problem``): its
+    ``arm_budget`` over the matrix's ``budget``."""
+    return Budget.from_record({**manifest.get("budget", {}), **manifest.get("arm_budget", {}).get(arm, {})})
 
 
 def _shipped_role(scenario: str) -> ThesisRole | None:
@@ -356,18 +351,27 @@ def _manifest_problem(manifest: Any) -> str | None:
             return (
                 f"scenarios[{i}].thesis must be an object with scenario (1 or 2), from_reach and from_other"
             )
-    for key in ("budget",):
-        if not isinstance(manifest.get(key, {}), dict):
-            return f"{key} must be an object"
+    if not isinstance(manifest.get("budget", {}), dict):
+        return "budget must be an object"
+    arm_budgets = manifest.get("arm_budget", {})
+    if not isinstance(arm_budgets, dict) or not all(isinstance(b, dict) for b in arm_budgets.values()):
+        return "arm_budget must be an object of budget tables"
+    try:
+        for arm in ("", *arm_budgets):
+            _arm_budget(manifest, arm)
+    except ModbenchError as error:
+        return str(error)
     return None
 
 
 def _run_identity(run_dir: Path) -> dict[str, Any]:
-    config = read_json(run_dir / CONFIG_FILE) or {}
-    return {
-        "scenario": config.get("scenario") or "-", "arm": config.get("arm") or config.get("agent", "?"),
-        "seed": config.get("seed", 0), "agent": config.get("agent", "?"), "task": config.get("task", "?"),
-    }  # fmt: skip
+    """Scenario, arm and seed of a finished run found without a manifest (a corrupted one is
+    listed under placeholders, as missing)."""
+    try:
+        record = read_run(run_dir)
+    except CorruptRunError:
+        return {"scenario": "-", "arm": "?", "seed": 0}
+    return {"scenario": record.scenario, "arm": record.arm, "seed": record.seed}
 
 
 def _scenarios_from(arms: dict[tuple[str, str], ArmCurves]) -> list[ScenarioInfo]:
@@ -377,16 +381,6 @@ def _scenarios_from(arms: dict[tuple[str, str], ArmCurves]) -> list[ScenarioInfo
                      tuple((a.arm, a.agent) for (s, _), a in arms.items() if s == n))
         for n in names
     ]  # fmt: skip
-
-
-@dataclass(frozen=True)
-class _FinishedRun:
-    seed: int
-    config: dict[str, Any]
-    rows: list[dict[str, float]]
-    pretraining_steps: int
-    run_dir: Path
-    decomposition: str = ""  # as its run_info records it ("": not recorded)
 
 
 def _grid(rows: list[dict[str, float]], n: int) -> tuple[np.ndarray, np.ndarray]:
@@ -401,8 +395,8 @@ def _grid(rows: list[dict[str, float]], n: int) -> tuple[np.ndarray, np.ndarray]
     return np.array(epochs), np.array(steps)
 
 
-def _arm_curves(scenario: str, arm: str, found: list[_FinishedRun], notes: list[str]) -> ArmCurves:
-    stopped = np.array([stopped_early(run.config, run.rows) for run in found], dtype=bool)
+def _arm_curves(scenario: str, arm: str, found: list[RunRecord], notes: list[str]) -> ArmCurves:
+    stopped = np.array([run.stopped_early for run in found], dtype=bool)
     full = sorted({len(run.rows) for run, s in zip(found, stopped, strict=True) if not s})
     if full:
         n = full[0]
@@ -412,11 +406,11 @@ def _arm_curves(scenario: str, arm: str, found: list[_FinishedRun], notes: list[
                 f"metrics use the first {n} of each"
             )
     else:  # every run stopped early: the budget's evaluations (epoch 0 to its last epoch)
-        n = max(int(run.config["budget"]["epochs"]) for run in found) + 1
-    level = (found[0].config.get("budget") or {}).get(STOP_RULE)
-    stop_at = None if level is None else float(level)
+        n = max(run.budget.epochs for run in found) + 1
+    budget = found[0].budget
+    stop_at = budget.stop_at_success
     if stop_at is not None and stopped.any():
-        counted = stop_at >= metrics.THRESHOLD
+        counted = budget.stop_counts_as_reaching(metrics.THRESHOLD, metrics.TTT_WINDOW)
         notes.append(
             f"{scenario} / {arm}: {int(stopped.sum())} of {len(found)} runs stopped early by the stop rule "
             f"({STOP_RULE} = {stop_at:g}). Every figure reads each run's own evaluations (the asymptote "
@@ -437,7 +431,7 @@ def _arm_curves(scenario: str, arm: str, found: list[_FinishedRun], notes: list[
 
     return ArmCurves(
         scenario=scenario, arm=arm,
-        agent=str(found[0].config.get("agent")), task=str(found[0].config.get("task")),
+        agent=found[0].agent, task=found[0].task,
         seeds=tuple(run.seed for run in found),
         epochs=epochs, env_steps=env_steps,
         success=column("success_rate"), returns=column("mean_return"),
@@ -446,7 +440,7 @@ def _arm_curves(scenario: str, arm: str, found: list[_FinishedRun], notes: list[
         wall=column("wall_s"),
         pretraining_steps=np.array([run.pretraining_steps for run in found]),
         evaluated=np.array([min(len(run.rows), n) for run in found]),
-        stopped=stopped, stop_at=stop_at,
+        stopped=stopped, budget=budget,
         behind={m: column(f"behind/{m}") for m in module_names
                 if f"behind/{m}" in found[0].rows[0] and (spec is None or _hands_to_a_push(spec, m))},
         run_dirs=tuple(run.run_dir for run in found),
@@ -461,16 +455,15 @@ def _hands_to_a_push(spec: TaskSpec, module: str) -> bool:
     return successor is not None and spec.module(successor).skill in PUSH_SKILLS
 
 
-def _decomposition_of(run: _FinishedRun, notes: list[str]) -> tuple[str, TaskSpec | None]:
+def _decomposition_of(run: RunRecord, notes: list[str]) -> tuple[str, TaskSpec | None]:
     """The decomposition of a run (run_info, else its settings, else its task's default) and its
     task spec so decomposed, as its task is registered in this process (None: it is not)."""
     from modbench.core.decompose import decomposed
     from modbench.core.registry import task_spec
 
-    settings = run.config.get("settings") or {}
-    choice = run.decomposition or settings.get("decomposition")
+    choice = run.decomposition or None
     try:
-        spec = decomposed(task_spec(str(run.config.get("task"))), None if choice is None else str(choice))
+        spec = decomposed(task_spec(run.task), choice)
     except ModbenchError as error:
         notes.append(
             f"{run.run_dir.name}: its modules cannot be identified ({error}); they are compared by name only"

@@ -52,10 +52,10 @@ def non_negative(value: str) -> int:
 
 
 def seed_number(value: str) -> int:
-    from modbench.core.validate import MAX_SEED
+    from modbench.core.validate import is_seed
 
     number = non_negative(value)
-    if number > MAX_SEED:
+    if not is_seed(number):
         raise argparse.ArgumentTypeError(f"a seed lies in [0, 2**63 - 1], got {number}")
     return number
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import sys
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 from modbench.cli.args import (
     Parser,
@@ -14,9 +14,6 @@ from modbench.cli.args import (
 )
 from modbench.core.errors import ModbenchError
 from modbench.core.registry import task_spec
-
-if TYPE_CHECKING:
-    pass
 
 
 def cmd_fidelity(args: argparse.Namespace) -> int:

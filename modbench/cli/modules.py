@@ -85,7 +85,8 @@ def cmd_repo_rm(args: argparse.Namespace) -> int:
 def cmd_similarity(args: argparse.Namespace) -> int:
     """rank the stored modules for each module of a task"""
     from modbench.core.features import FeatureLayout
-    from modbench.mddpg.similarity import probe_success, probed_ranking, rank
+    from modbench.mddpg.probe import probe_success
+    from modbench.mddpg.similarity import probed_ranking, rank
 
     spec = task_spec(args.task)
     repository = _repository(args)

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import shlex
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 from modbench.cli.args import (
     add_command,
@@ -13,10 +13,6 @@ from modbench.cli.args import (
     add_runner_arguments,
     print_table,
 )
-
-if TYPE_CHECKING:
-    pass
-
 from modbench.cli.runs import run_with_progress
 
 
@@ -52,6 +48,7 @@ def cmd_regress(args: argparse.Namespace) -> int:
     metric's range; a row of the wrong type or repeated; another budget or other seeds than the
     profile's) is refused with one line, exit 2, before anything runs.
     """
+    from modbench.analysis.metric_table import metric_rows
     from modbench.analysis.regress import (
         compare,
         read_reference,
@@ -59,7 +56,6 @@ def cmd_regress(args: argparse.Namespace) -> int:
         refuse_other_protocol,
     )
     from modbench.analysis.results import load_result_set
-    from modbench.analysis.rows import metric_rows
     from modbench.core.files import write_json
     from modbench.experiments.matrix import load_matrix
 

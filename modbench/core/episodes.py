@@ -1,5 +1,5 @@
 """One episode of a task, collected once for every caller: training, evaluation, probes, replays of
-a kept policy and the adapter checks. An ``Actor`` chooses each action; the ``Composer`` follows
+a kept policy and the adapter checks. A ``Controller`` chooses each action; the ``Composer`` follows
 the module graph (which module is active); the ``Episode`` holds the arrays the learners and the
 metrics read.
 """
@@ -31,7 +31,7 @@ class Episode:
         return int(self.actions.shape[0])
 
 
-class Actor(Protocol):
+class Controller(Protocol):
     """What acts in an episode: all that evaluation, probes and replays need."""
 
     def act(self, obs: dict[str, np.ndarray], active: int, rng: np.random.Generator | None) -> np.ndarray:
@@ -42,12 +42,12 @@ class Actor(Protocol):
 def run_episode(
     env: gymnasium.Env,
     composer: Composer,
-    actor: Actor,
+    controller: Controller,
     rng: np.random.Generator | None,
     seed: int | None = None,
     infos: list[dict[str, Any]] | None = None,
 ) -> Episode:
-    """One episode of ``env`` with ``actor`` in control (exploring with ``rng`` where given), the
+    """One episode of ``env`` with ``controller`` in control (exploring with ``rng`` where given), the
     composer following the module graph; with ``infos`` (a list), the reset's info and every
     step's are appended to it."""
     obs, info = env.reset(seed=seed)
@@ -57,7 +57,7 @@ def run_episode(
     active = [composer.reset(obs["observation"], obs["desired_goal"])]
     actions, rewards = [], []
     while True:
-        action = actor.act(obs, active[-1], rng)
+        action = controller.act(obs, active[-1], rng)
         obs, reward, terminated, truncated, info = env.step(action)
         if infos is not None:
             infos.append(info)

@@ -15,21 +15,19 @@ import re
 from collections.abc import Mapping
 from typing import Any, TypeVar
 
+from modbench.core.budget import Budget
 from modbench.core.errors import ModbenchError
 
 K = TypeVar("K")  # what names a run (its folder name, its path)
 
-STOP_RULE = "stop_at_success"  # the budget key of the stop rule (``modbench.learn.agents.Budget``)
+STOP_RULE = "stop_at_success"  # the budget key of the stop rule (``modbench.core.budget.Budget``)
 #: The fields of a run's config.json that its key hashes (``modbench.experiments.matrix.RunSpec.key``)
 KEY_FIELDS = ("scenario", "arm", "agent", "task", "seed", "budget", "settings", "files", "plugins")
 
 
-def stopped_early(config: dict[str, Any], rows: list[dict[str, Any]]) -> bool:
-    """Whether the budget's stop rule ended the run of ``config`` before its budget's last epoch
-    (``rows``: its curve)."""
-    budget = config.get("budget") or {}
-    epochs = budget.get("epochs")
-    return budget.get(STOP_RULE) is not None and isinstance(epochs, int) and rows[-1]["epoch"] < epochs
+def stopped_early(budget: Budget, rows: list[dict[str, Any]]) -> bool:
+    """Whether ``budget``'s stop rule ended a run before its last epoch (``rows``: its curve)."""
+    return budget.stop_at_success is not None and rows[-1]["epoch"] < budget.epochs
 
 
 def config_digest(config: dict[str, Any]) -> str:
@@ -70,33 +68,6 @@ def check_curve(rows: list[dict[str, Any]]) -> str | None:
 #: A folder named like a run key (``RunSpec.key``: ``scenario.arm.seedS.<10 hex digits>``);
 #: other names (``modbench train --out`` folders) have no key to check.
 RUN_KEY = re.compile(r".+\.seed\d+\.[0-9a-f]{10}", re.DOTALL)
-_BUDGET_DEFAULTS = {"cycles": 50, "rollouts_per_cycle": 2, "workers_equivalent": 1, "stop_window": 1}
-
-
-def _budget_of(config: dict[str, Any]) -> dict[str, Any] | str:
-    """The budget numbers ``run_problem`` checks a curve against (``modbench.learn.agents.Budget``'s
-    fields, its defaults for those a config leaves out), or what is wrong with them."""
-    budget = config.get("budget")
-    if not isinstance(budget, dict):
-        return "config.json has no budget table"
-    out: dict[str, Any] = {}
-    for name, default in {"epochs": None, **_BUDGET_DEFAULTS}.items():
-        value = budget.get(name, default)
-        if type(value) is not int or value < (0 if name == "epochs" else 1):
-            return f"config.json: budget.{name} = {value!r} is not a budget's integer"
-        out[name] = value
-    level = budget.get(STOP_RULE)
-    if level is not None and (type(level) not in (int, float) or not 0.0 <= level <= 1.0):
-        return f"config.json: budget.{STOP_RULE} = {level!r} is not a rate in [0, 1]"
-    out[STOP_RULE] = level
-    return out
-
-
-def _stop_rule_met(rows: list[dict[str, Any]], level: float, window: int) -> bool:
-    """``modbench.learn.agents.Budget.stops_after`` on curve rows: the mean test success of the last
-    ``window`` evaluations after epoch 0 reached ``level``."""
-    trained = [row["success_rate"] for row in rows if row["epoch"] > 0][-window:]
-    return len(trained) == window and sum(trained) / window >= level
 
 
 def run_problem(
@@ -114,22 +85,23 @@ def run_problem(
       config's ``KEY_FIELDS`` hash to (``config_digest``).
 
     Its module columns are checked against the other runs of its arm (``column_problems``)."""
-    budget = _budget_of(config)
-    if isinstance(budget, str):
-        return budget
-    epochs, level, window = budget["epochs"], budget[STOP_RULE], budget["stop_window"]
+    try:
+        budget = Budget.from_record(config.get("budget"), "config.json: budget")
+    except ModbenchError as error:
+        return str(error)
+    epochs, level, window = budget.epochs, budget.stop_at_success, budget.stop_window
     last = int(rows[-1]["epoch"])
     if last > epochs:
         return f"curve.csv goes on to epoch {last}, past its budget's {epochs} epochs"
     if finished and last < epochs:
         if level is None:
             return f"curve.csv ends at epoch {last} of its budget's {epochs} with no stop rule: cut short"
-        if not _stop_rule_met(rows, level, window):
+        if not budget.stop_rule_met([(row["epoch"], row["success_rate"]) for row in rows]):
             return (
                 f"curve.csv ends at epoch {last} of its budget's {epochs}, but its stop rule "
                 f"({STOP_RULE} = {level:g} over {window} evaluation(s)) was not met there: cut short"
             )
-    episodes = budget["cycles"] * budget["rollouts_per_cycle"] * budget["workers_equivalent"]
+    episodes = budget.cycles * budget.episodes_per_cycle
     longest = _episode_steps(config.get("task"))
     for i, row in enumerate(rows):
         least = int(row["epoch"]) * episodes

@@ -172,11 +172,10 @@ def check_dataclass(instance: Any, where: str, skip: tuple[str, ...] = ()) -> No
         object.__setattr__(instance, field.name, value)
 
 
-def check_seed(seed: Any, where: str) -> int:
-    value = checked(seed, int, where)
-    if not 0 <= value <= MAX_SEED:
-        raise ModbenchError(f"{where}: a seed lies in [0, 2**63 - 1], got {seed!r}")
-    return int(value)
+def is_seed(value: Any) -> bool:
+    """Whether ``value`` is a seed: an integer (not a bool) in [0, ``MAX_SEED``]. The one seed
+    check, used by a matrix's ``seeds`` and by the command line's ``--seed`` and ``--seeds``."""
+    return type(value) is int and 0 <= value <= MAX_SEED
 
 
 def check_device(device: Any, where: str = "device") -> str:

@@ -1,13 +1,12 @@
 """Summary of the learner-fidelity runs: modbench ``ddpg_her`` against SB3 DDPG+HER.
 
-Reads every run directory (config.json + curve.csv) under a folder, groups runs by task and
-agent, and compares agents at equal env-step budgets with means and 95% bootstrap confidence
-intervals over seeds. Writes ``summary.json`` and ``summary.md`` into the folder.
+Reads every finished run folder under a folder (``modbench.experiments.store.read_run``), groups
+runs by task and agent, and compares agents at equal env-step budgets with means and 95% bootstrap
+confidence intervals over seeds. Writes ``summary.json`` and ``summary.md`` into the folder.
 """
 
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -17,7 +16,7 @@ import numpy as np
 from modbench.analysis.stats import bootstrap_ci, first_crossing
 from modbench.core.errors import ModbenchError
 from modbench.core.files import atomic_write_text, write_json
-from modbench.experiments.store import CONFIG_FILE, CURVE_FILE, read_curve
+from modbench.experiments.store import DONE_FILE, CorruptRunError, read_run
 
 OURS, REFERENCE = "ddpg_her", "sb3_ddpg_her"
 THRESHOLDS = (0.5, 0.9)
@@ -34,28 +33,25 @@ class Run:
 
 
 def load_runs(root: Path) -> list[Run]:
+    """Every finished run in the folders under ``root`` (``read_run``); a corrupted one is refused."""
     runs = []
-    for config_path in sorted(root.rglob(CONFIG_FILE)):
-        if not (config_path.parent / CURVE_FILE).exists():
-            continue
+    for done in sorted(root.rglob(DONE_FILE)):
         try:
-            config = json.loads(config_path.read_text(encoding="utf-8"))
-            curve = read_curve(config_path.parent)
-            task, agent, seed, budget = config["task"], config["agent"], int(config["seed"]), config["budget"]
-        except (OSError, ValueError, KeyError, TypeError) as error:
-            raise ModbenchError(f"{config_path.parent}: not a readable run ({error})") from None
+            record = read_run(done.parent)
+        except CorruptRunError as error:
+            raise ModbenchError(f"not a readable run: {error}") from None
         runs.append(
             Run(
-                task,
-                agent,
-                seed,
-                budget,
-                np.array([row["env_steps"] for row in curve]),
-                np.array([row["success_rate"] for row in curve]),
+                record.task,
+                record.agent,
+                record.seed,
+                record.config["budget"],
+                np.array([row["env_steps"] for row in record.rows]),
+                np.array([row["success_rate"] for row in record.rows]),
             )  # fmt: skip
         )
     if not runs:
-        raise ModbenchError(f"no run directories (with {CONFIG_FILE} and {CURVE_FILE}) under {root}")
+        raise ModbenchError(f"no finished run folders (with {DONE_FILE}) under {root}")
     return runs
 
 

@@ -32,7 +32,7 @@ import numpy as np
 
 from modbench.core.files import atomic_write_bytes, read_json, write_json
 from modbench.core.records import config_digest
-from modbench.experiments.store import CONFIG_FILE, POLICY_FILE
+from modbench.experiments.store import POLICY_FILE, CorruptRunError, read_run
 
 FRAME_EVERY = 10  # at least; longer episodes keep every n-th step so that a strip has at most MAX_FRAMES
 MAX_FRAMES = 7
@@ -55,7 +55,7 @@ def filmstrips(run_dirs: list[Path]) -> dict[Path, Filmstrip]:
         if (run_dir / POLICY_FILE).is_file():
             todo.append(run_dir)
         else:
-            agent = (read_json(run_dir / CONFIG_FILE) or {}).get("agent", "?")
+            agent = _agent_of(run_dir)
             out[run_dir] = Filmstrip(None, f"no kept policy in {run_dir.name}: agent {agent} keeps none if "
                                            "its actor is not a plain policy network (the multi-task "
                                            "baselines, sb3_ddpg_her), and runs made before runs kept their "
@@ -99,7 +99,7 @@ def recorded_filmstrip(run_dir: Path) -> Filmstrip:
     """The filmstrip the runner kept in ``run_dir`` (read only), or why there is none."""
     record = read_json(run_dir / FILMSTRIP_NOTE)
     if not isinstance(record, dict) or not isinstance(record.get("note"), str):
-        agent = (read_json(run_dir / CONFIG_FILE) or {}).get("agent", "?")
+        agent = _agent_of(run_dir)
         return Filmstrip(
             None,
             f"no filmstrip in {run_dir.name}: the runner renders one from a run's kept policy once "
@@ -187,6 +187,14 @@ class _Unrenderable(Exception):
     """No GL backend would help: the run or its task cannot give frames."""
 
 
+def _agent_of(run_dir: Path) -> str:
+    """The agent of the run in ``run_dir``, for a note ("?" where its files cannot be read)."""
+    try:
+        return read_run(run_dir).agent
+    except CorruptRunError:
+        return "?"
+
+
 def run_key(config: dict[str, Any]) -> str:
     """The key of the run whose ``config.json`` is ``config`` (``RunSpec.key``)."""
     return f"{config.get('scenario')}.{config.get('arm')}.seed{config.get('seed')}.{config_digest(config)}"
@@ -216,12 +224,12 @@ def _replay(run_dir: Path, envs: dict[str, Any]) -> dict[str, Any]:
     from modbench.learn.policies import PolicyController, PolicyFileError, load_policy
     from modbench.learn.training import eval_seed
 
-    config = read_json(run_dir / CONFIG_FILE) or {}
-    task, seed = config.get("task"), config.get("seed")
-    if not isinstance(task, str) or not isinstance(seed, int):
-        raise _Unrenderable(f"{run_dir / CONFIG_FILE}: no task or seed")
-    settings = config.get("resolved_settings") or config.get("settings") or {}
-    spec = decomposed(task_spec(task), settings.get("decomposition") or DEFAULT)
+    try:
+        run = read_run(run_dir)
+    except CorruptRunError as error:
+        raise _Unrenderable(str(error)) from None
+    task, seed, config = run.task, run.seed, run.config
+    spec = decomposed(task_spec(task), run.decomposition or DEFAULT)
     try:
         saved = load_policy(run_dir / POLICY_FILE, spec)
     except PolicyFileError as error:

@@ -47,7 +47,7 @@ from modbench.core.errors import ModbenchError
 from modbench.core.files import read_regular
 from modbench.core.records import config_digest
 from modbench.core.registry import task_spec
-from modbench.core.validate import MAX_SEED, is_plain_name, read_toml, refuse_duplicates, refuse_unknown_keys
+from modbench.core.validate import is_plain_name, is_seed, read_toml, refuse_duplicates, refuse_unknown_keys
 from modbench.experiments.plugins import Plugin, load_plugins, load_recorded, serving
 from modbench.experiments.scenarios import Arm, Scenario, load_scenarios, parse_scenarios
 from modbench.experiments.store import MATRIX_FILE, is_results_folder
@@ -433,6 +433,36 @@ def matrix_from_table(data: dict[str, Any], where: str, base: Path | None = None
     refuse_unknown_keys(data, MATRIX_KEYS, where)
     base = base or Path.cwd()
     plugins = load_plugins(data.get("plugins", []), base, f"{where}: plugins")  # before their names are used
+    scenarios = _picked_scenarios(data, where, base)
+    arms = _picked_arms(data.get("arms"), where, scenarios)
+    seeds = _seeds(data.get("seeds", [0]), f"{where}: seeds")
+    name = data.get("name")
+    if not isinstance(name, str) or not is_plain_name(name):  # it names the results folder: never a path
+        raise ModbenchError(
+            f"{where}: name must be a plain name (letters, digits, '_', '.', '-'; it names the results "
+            f"folder results/NAME), got {name!r}"
+        )
+    description = data.get("description", "")
+    if not isinstance(description, str):
+        raise ModbenchError(f"{where}: description: must be a string, got {description!r}")
+    budget_table = data.get("budget", {})
+    budget = _budget(budget_table, f"{where}: budget")
+    all_arms = sorted({a.name for s in scenarios for a in s.arms})
+    arm_budgets = _arm_budgets(data.get("arm_budget", {}), budget_table, where, all_arms)
+    arm_seeds = _arm_seeds(data.get("arm_seeds", {}), where, all_arms)
+    settings = data.get("settings", {})
+    if not isinstance(settings, dict):
+        raise ModbenchError(f"{where}: settings must be a table")
+    files = _arm_files(scenarios, arms, settings, where, base)
+    replays = _replays(data.get("replays", []), f"{where}: replays", base)
+    return Matrix(
+        name, description, scenarios, tuple(seeds), budget, arms, settings, arm_budgets,
+        files, arm_seeds, replays, plugins,
+    )  # fmt: skip
+
+
+def _picked_scenarios(data: dict[str, Any], where: str, base: Path) -> tuple[Scenario, ...]:
+    """The scenarios ``scenarios`` picks among the shipped ones and the matrix's own (its default)."""
     known = load_scenarios()
     own = _own_scenarios(data, where, base, known)
     known = {**known, **own}
@@ -449,35 +479,27 @@ def matrix_from_table(data: dict[str, Any], where: str, base: Path | None = None
         raise ModbenchError(
             f"{where}: scenarios: {repeated} listed more than once (each is run once per seed)"
         )
-    scenarios = tuple(known[n] for n in names)
-    arms = data.get("arms")
-    if arms is not None:
-        if not isinstance(arms, list) or not arms or not all(isinstance(a, str) for a in arms):
-            raise ModbenchError(f"{where}: arms must be a non-empty list of arm names, got {arms!r}")
-        valid = sorted({a.name for s in scenarios for a in s.arms})
-        bad = [a for a in arms if a not in valid]
-        if bad:
-            raise ModbenchError(
-                f"{where}: arms: unknown arm(s) {bad}; the scenarios have: {', '.join(valid)}"
-            )
-        refuse_duplicates(arms, f"{where}: arms", "arm")  # an arm runs once per seed
-        arms = tuple(arms)
-    seeds = _seeds(data.get("seeds", [0]), f"{where}: seeds")
-    name = data.get("name")
-    if not isinstance(name, str) or not is_plain_name(name):  # it names the results folder: never a path
-        raise ModbenchError(
-            f"{where}: name must be a plain name (letters, digits, '_', '.', '-'; it names the results "
-            f"folder results/NAME), got {name!r}"
-        )
-    description = data.get("description", "")
-    if not isinstance(description, str):
-        raise ModbenchError(f"{where}: description: must be a string, got {description!r}")
-    budget_table = data.get("budget", {})
-    budget = _budget(budget_table, f"{where}: budget")
-    arm_tables = data.get("arm_budget", {})
+    return tuple(known[n] for n in names)
+
+
+def _picked_arms(arms: Any, where: str, scenarios: tuple[Scenario, ...]) -> tuple[str, ...] | None:
+    """The arms ``arms`` keeps, in its order (None: every arm of the scenarios)."""
+    if arms is None:
+        return None
+    if not isinstance(arms, list) or not arms or not all(isinstance(a, str) for a in arms):
+        raise ModbenchError(f"{where}: arms must be a non-empty list of arm names, got {arms!r}")
+    valid = sorted({a.name for s in scenarios for a in s.arms})
+    bad = [a for a in arms if a not in valid]
+    if bad:
+        raise ModbenchError(f"{where}: arms: unknown arm(s) {bad}; the scenarios have: {', '.join(valid)}")
+    refuse_duplicates(arms, f"{where}: arms", "arm")  # an arm runs once per seed
+    return tuple(arms)
+
+
+def _arm_budgets(arm_tables: Any, budget_table: Any, where: str, all_arms: list[str]) -> dict[str, Budget]:
+    """The ``[arm_budget.ARM]`` tables: each arm's budget, its fields over the matrix budget's."""
     if not isinstance(arm_tables, dict):
         raise ModbenchError(f"{where}: arm_budget must be a table of [arm_budget.ARM] tables")
-    all_arms = sorted({a.name for s in scenarios for a in s.arms})
     arm_budgets = {}
     for arm, table in arm_tables.items():
         if arm not in all_arms:
@@ -487,7 +509,11 @@ def matrix_from_table(data: dict[str, Any], where: str, base: Path | None = None
         if not isinstance(table, dict):
             raise ModbenchError(f"{where}: arm_budget.{arm} must be a table of budget fields")
         arm_budgets[arm] = _budget({**budget_table, **table}, f"{where}: arm_budget.{arm}")
-    seed_tables = data.get("arm_seeds", {})
+    return arm_budgets
+
+
+def _arm_seeds(seed_tables: Any, where: str, all_arms: list[str]) -> dict[str, tuple[int, ...]]:
+    """The ``[arm_seeds]`` table: the seeds of each arm whose seeds differ from ``seeds``."""
     if not isinstance(seed_tables, dict):
         raise ModbenchError(f"{where}: arm_seeds must be a table of ARM = [seeds]")
     arm_seeds = {}
@@ -497,9 +523,18 @@ def matrix_from_table(data: dict[str, Any], where: str, base: Path | None = None
                 f"{where}: arm_seeds: unknown arm {arm!r}; the scenarios have: {', '.join(all_arms)}"
             )
         arm_seeds[arm] = _seeds(listed, f"{where}: arm_seeds.{arm}")
-    settings = data.get("settings", {})
-    if not isinstance(settings, dict):
-        raise ModbenchError(f"{where}: settings must be a table")
+    return arm_seeds
+
+
+def _arm_files(
+    scenarios: tuple[Scenario, ...],
+    arms: tuple[str, ...] | None,
+    settings: dict[str, Any],
+    where: str,
+    base: Path,
+) -> dict[tuple[str, str], ArmFiles]:
+    """The files each arm's settings name (``Matrix.files``), read and hashed once; the arms the
+    matrix runs are made with their settings, so that a bad one is refused before anything runs."""
     files = {}
     for scenario in scenarios:  # a bad decomposition or file is refused before anything runs
         for arm in scenario.arms:
@@ -519,11 +554,7 @@ def matrix_from_table(data: dict[str, Any], where: str, base: Path | None = None
                 files[(scenario.name, arm.name)] = found
             if arms is None or arm.name in arms:  # the arms the matrix runs: made with these settings
                 _check_settings(arm, settings, found, f"{where}: scenario {scenario.name}, arm {arm.name}")
-    replays = _replays(data.get("replays", []), f"{where}: replays", base)
-    return Matrix(
-        name, description, scenarios, tuple(seeds), budget, arms, settings, arm_budgets,
-        files, arm_seeds, replays, plugins,
-    )  # fmt: skip
+    return files
 
 
 def _replays(folders: Any, where: str, base: Path) -> tuple[str, ...]:
@@ -561,11 +592,7 @@ def _check_settings(arm: Arm, settings: dict[str, Any], files: ArmFiles, where: 
 
 
 def _seeds(seeds: Any, where: str) -> tuple[int, ...]:
-    if (
-        not isinstance(seeds, list)
-        or not seeds
-        or any(type(s) is not int or not 0 <= s <= MAX_SEED for s in seeds)
-    ):
+    if not isinstance(seeds, list) or not seeds or not all(is_seed(s) for s in seeds):
         raise ModbenchError(f"{where} must be a non-empty list of integers in [0, 2**63 - 1], got {seeds!r}")
     if len(set(seeds)) != len(seeds):
         raise ModbenchError(f"{where}: {seeds!r} repeats a seed (a repeated run is not another seed)")

@@ -8,7 +8,7 @@ matrix goes on. A finished run whose files are corrupted is
 reported by name and redone; nothing else is touched.
 
 One driver at a time: ``run_matrix`` holds the results folder's lock
-(``modbench.experiments.store.locked_results``) while it runs, so a second driver on the same folder is
+(``modbench.experiments.lock.locked_results``) while it runs, so a second driver on the same folder is
 refused instead of training the same runs and colliding on their checkpoints.
 
 Interrupting (SIGINT, e.g. Ctrl-C, or SIGTERM) stops a matrix gracefully. Workers ignore SIGINT
@@ -42,6 +42,7 @@ from modbench.core.errors import ModbenchError
 from modbench.core.files import read_json, write_json
 from modbench.experiments.filmstrip import record_filmstrips
 from modbench.experiments.floors import measure_floors
+from modbench.experiments.lock import LOCK_FILE, locked_results
 from modbench.experiments.matrix import Matrix, RunSpec
 from modbench.experiments.similarities import measure_similarity
 from modbench.experiments.store import (
@@ -49,15 +50,14 @@ from modbench.experiments.store import (
     CORRUPT_DIR,
     DONE_FILE,
     ERROR_FILE,
-    LOCK_FILE,
     LOG_FILE,
     MATRIX_FILE,
     CorruptRunError,
-    column_problems,
+    RunRecord,
+    arm_column_problems,
     is_finished,
-    locked_results,
     move_aside,
-    read_finished_run,
+    read_run,
     stand_in,
     write_failed_run,
     write_finished_run,
@@ -194,13 +194,13 @@ def _run_one_locked(
     with locked_results(run_dir):
         if is_finished(run_dir):
             try:
-                recorded, rows = read_finished_run(run_dir)
+                record = read_run(run_dir)
             except CorruptRunError as error:
                 raise ModbenchError(
                     f"{error}; that finished run is corrupted: remove it yourself, or pass another --out"
                 ) from None
-            _refuse_another_configuration(run_dir, "a finished run", recorded, expected)
-            return rows
+            _refuse_another_configuration(run_dir, "a finished run", record.config, expected)
+            return record.rows
         ours = {LOCK_FILE, RUN_CHECKPOINT, CORRUPT_DIR, ERROR_FILE, CONFIG_FILE, LOG_FILE, TENSORBOARD_DIR}
         others = sorted(p.name for p in run_dir.iterdir() if p.name not in ours)
         others = [name for name in others if not name.startswith(f"{RUN_CHECKPOINT}.")]  # .old, .tmp
@@ -246,7 +246,7 @@ def _run_one_locked(
 def pending_runs(matrix: Matrix, results: Path, report: MatrixReport) -> list[RunSpec]:
     """The runs still to do, seed by seed (every arm's seed 0, then every arm's seed 1, ...): a
     matrix stopped part-way has its arms at the same seeds, ready to compare. A finished run whose
-    files are corrupted (``read_finished_run``; ``column_problems`` among the finished runs of its
+    files are corrupted (``read_run``; ``arm_column_problems`` among the finished runs of its
     arm) is moved aside and redone; a checkpoint that does not match its run
     (``checkpoint_problem``) is moved aside and its run starts again from epoch 0."""
     from modbench.learn.checkpoint import checkpoint_problem  # torch-heavy: imported when a matrix runs
@@ -290,22 +290,19 @@ def pending_runs(matrix: Matrix, results: Path, report: MatrixReport) -> list[Ru
 
 def corrupted_runs(specs: list[RunSpec], results: Path) -> dict[str, str]:
     """Run key -> why its finished run in ``results`` is corrupted, for the runs of ``specs`` with
-    a finished folder of their own: files that ``read_finished_run`` refuses, or a curve without
-    module columns that the other finished runs of its arm have (``column_problems``). Reads only."""
+    a finished folder of their own: files that ``read_run`` refuses, or a curve without module
+    columns that the other finished runs of its arm have (``arm_column_problems``). Reads only."""
     corrupt: dict[str, str] = {}
-    sound: dict[tuple[str, str], dict[str, list[dict[str, float]]]] = {}
+    sound: list[RunRecord] = []
     for spec in specs:
         if not is_finished(results / spec.key):
             continue
         try:
-            _, rows = read_finished_run(results / spec.key)
+            sound.append(read_run(results / spec.key))
         except CorruptRunError as error:
             corrupt[spec.key] = str(error)
-        else:
-            sound.setdefault((spec.scenario, spec.arm), {})[spec.key] = rows
-    for curves in sound.values():
-        for key, problem in column_problems(curves).items():
-            corrupt[key] = f"{results / key}: {problem}"
+    for path, problem in arm_column_problems(sound).items():
+        corrupt[path.name] = f"{path}: {problem}"
     return corrupt
 
 
@@ -456,10 +453,10 @@ def _seconds_per_env_step(results: Path) -> dict[tuple[str, str], float]:
         return {}
     for done in results.glob(f"*/{DONE_FILE}"):
         try:
-            config, rows = read_finished_run(done.parent)
-            key = (str(config["agent"]), str(config["task"]))
-        except (CorruptRunError, KeyError):
+            record = read_run(done.parent)
+        except CorruptRunError:
             continue
+        key, rows = (record.agent, record.task), record.rows
         if rows and rows[-1]["env_steps"] > 0:
             found.setdefault(key, []).append(rows[-1]["wall_s"] / rows[-1]["env_steps"])
     return {key: sum(v) / len(v) for key, v in found.items()}

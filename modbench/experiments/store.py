@@ -1,34 +1,29 @@
-"""Run directories: resolved config, provenance, per-epoch curve, written atomically.
+"""Run directories: the one writer and the one reader of a run's files.
 
-Every file is written to a temporary name in the same directory, then renamed, so a reader never
-sees half a file and an interrupted write leaves the previous version intact.
+``write_finished_run`` writes config, provenance, curve and run info, DONE last; every file goes to
+a temporary name in the same directory, then is renamed, so a reader never sees half a file and an
+interrupted write leaves the previous version intact. ``read_run`` reads a finished run back,
+checked, as one ``RunRecord``; ``read_runs`` every finished run of a folder, ``load_results`` the
+same as one pandas table.
 
-A results folder has one writer at a time: ``locked_results(folder)`` holds an exclusive lock on
-``folder/.lock`` (``fcntl.flock``: the system releases it when the holder dies, however it dies)
-and records the holder's command, PID, host and start time in the file, for the message that
-refuses a second writer. A lock file left by a process that is gone is taken over with a warning.
+A results folder has one writer at a time (``modbench.experiments.lock``).
 """
 
 from __future__ import annotations
 
-import contextlib
 import csv
-import datetime
 import errno
-import fcntl
 import io
 import json
 import logging
 import os
 import shutil
-import socket
 import stat
-import sys
-import time
-from collections.abc import Iterator
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from modbench.core.budget import Budget
 from modbench.core.errors import ModbenchError
 from modbench.core.files import atomic_write_text, read_regular_text, write_json
 from modbench.core.records import (  # what a run's files must hold; here for the store's readers
@@ -116,7 +111,7 @@ def write_failed_run(run_dir: Path, config: dict[str, Any], error: str, log: str
     one, it is left untouched and False is returned. A corrupted finished run is recorded failed."""
     if is_finished(run_dir):
         try:
-            finished_curve(run_dir)
+            read_run(run_dir)
         except CorruptRunError:
             pass
         else:
@@ -152,36 +147,126 @@ def is_results_folder(path: Path) -> bool:
     return (path / MATRIX_FILE).is_file() or any(path.glob(f"*/{DONE_FILE}"))
 
 
-def finished_curve(run_dir: Path) -> list[dict[str, float]]:
-    """The curve of a finished run; ``CorruptRunError`` if DONE is there but the files are not
-    sound (``read_finished_run``)."""
-    return read_finished_run(run_dir)[1]
+@dataclass(frozen=True)
+class RunRecord:
+    """A finished run as its folder holds it, read and checked once (``read_run``): the one form in
+    which the report, the replay, the fidelity summary, the filmstrips and ``load_results`` see a
+    run. ``config`` is config.json as written (its ``KEY_FIELDS`` make the run key), ``budget`` its
+    budget typed, ``rows`` the curve (one row an evaluation, epoch 0 first), ``run_info`` what
+    training decided on its own ({}: nothing recorded), ``provenance`` the versions it ran with."""
+
+    run_dir: Path
+    config: dict[str, Any]
+    budget: Budget
+    rows: list[dict[str, float]]
+    run_info: dict[str, Any]
+    provenance: dict[str, Any]
+
+    @property
+    def key(self) -> str:
+        return self.run_dir.name
+
+    @property
+    def scenario(self) -> str:
+        return str(self.config.get("scenario") or "-")
+
+    @property
+    def arm(self) -> str:
+        return str(self.config.get("arm") or self.agent)
+
+    @property
+    def agent(self) -> str:
+        return str(self.config.get("agent", "?"))
+
+    @property
+    def task(self) -> str:
+        return str(self.config.get("task", "?"))
+
+    @property
+    def seed(self) -> int:
+        seed = self.config.get("seed", 0)
+        return seed if type(seed) is int else 0
+
+    @property
+    def decomposition(self) -> str:
+        """The decomposition its modules came from, as training recorded it (its run info, else its
+        resolved settings; "": the task's default, for a run that records none)."""
+        resolved = self.config.get("resolved_settings") or {}
+        return str(self.run_info.get("decomposition") or resolved.get("decomposition") or "")
+
+    @property
+    def pretraining_steps(self) -> int:
+        """Env steps spent on source tasks before the target (0: none)."""
+        return int((self.run_info.get("pretraining") or {}).get("env_steps_total", 0))
+
+    @property
+    def stopped_early(self) -> bool:
+        """Whether its budget's stop rule ended it before the budget's last epoch."""
+        return stopped_early(self.budget, self.rows)
+
+    @property
+    def policy(self) -> Path | None:
+        """Its final policy (``POLICY_FILE``), where it kept one."""
+        path = self.run_dir / POLICY_FILE
+        return path if path.is_file() else None
 
 
-def read_finished_run(run_dir: Path) -> tuple[dict[str, Any], list[dict[str, float]]]:
-    """The config and the curve of a finished run; ``CorruptRunError`` if DONE is there but the
-    files are not sound: a file that is not a regular file (a FIFO is refused, never opened), an
-    unreadable or malformed curve (``check_curve``), a config, run info or provenance that is not
-    a JSON object, or a curve that does not match its config (``run_problem``: cut short, longer
-    than its budget, env steps its budget cannot give, or a folder named as a run key that its
-    config does not hash to)."""
+def read_run(run_dir: Path) -> RunRecord:
+    """The finished run in ``run_dir``; ``CorruptRunError`` if DONE is there but the files are not
+    sound: a file that is not a regular file (a FIFO is refused, never opened), an unreadable or
+    malformed curve (``check_curve``), a config, run info or provenance that is not a JSON object,
+    a budget that is not one, or a curve that does not match its config (``run_problem``: cut
+    short, longer than its budget, env steps its budget cannot give, or a folder named as a run
+    key that its config does not hash to)."""
     try:
         rows = _parse_curve(run_dir)
         config = json.loads(read_regular_text(run_dir / CONFIG_FILE))
-        others = [json.loads(read_regular_text(p)) for p in (run_dir / RUN_INFO_FILE,
-                  run_dir / PROVENANCE_FILE) if p.exists()]  # fmt: skip
+        info, provenance = (json.loads(read_regular_text(p)) if p.exists() else {}
+                            for p in (run_dir / RUN_INFO_FILE, run_dir / PROVENANCE_FILE))  # fmt: skip
     except (OSError, ValueError, csv.Error, RecursionError) as error:
         raise CorruptRunError(f"{run_dir}: unreadable run files ({error})") from None
     problem = check_curve(rows)
-    if problem is None and not all(isinstance(d, dict) for d in (config, *others)):
+    if problem is None and not all(isinstance(d, dict) for d in (config, info, provenance)):
         problem = "config.json, run_info.json or provenance.json is not a JSON object"
-    if problem is None and not isinstance(config.get("budget"), dict):
-        problem = "config.json has no budget table"
     if problem is None:
         problem = run_problem(rows, config, run_dir.name)
     if problem is not None:
         raise CorruptRunError(f"{run_dir}: {problem}")
-    return config, rows
+    return RunRecord(run_dir, config, Budget.from_record(config["budget"]), rows, info, provenance)
+
+
+def failure_of(run_dir: Path) -> str | None:
+    """The first line of a failed run's ``error.txt`` (None: the run has not failed)."""
+    if not (run_dir / ERROR_FILE).exists():
+        return None
+    lines = read_regular_text(run_dir / ERROR_FILE).strip().splitlines()
+    return lines[0] if lines else "no message"
+
+
+def read_runs(root: Path) -> tuple[dict[str, RunRecord], dict[str, str]]:
+    """Every finished run directly under ``root`` (folder name -> record), and those left out
+    (folder name -> why): corrupted (``read_run``), or without module columns the other runs of
+    its arm have (``column_problems``)."""
+    found: dict[str, RunRecord] = {}
+    skipped: dict[str, str] = {}
+    for done in sorted(root.glob(f"*/{DONE_FILE}")):
+        try:
+            found[done.parent.name] = read_run(done.parent)
+        except CorruptRunError as error:
+            skipped[done.parent.name] = str(error)
+    for name, problem in arm_column_problems(list(found.values())).items():
+        skipped[name.name] = f"{name}: {problem}"
+        del found[name.name]
+    return found, skipped
+
+
+def arm_column_problems(records: list[RunRecord]) -> dict[Path, str]:
+    """``column_problems`` over the runs of each scenario's arm among ``records`` (folder -> what
+    its curve lacks)."""
+    arms: dict[tuple[str, str], dict[Path, list[dict[str, float]]]] = {}
+    for record in records:
+        arms.setdefault((record.scenario, record.arm), {})[record.run_dir] = record.rows
+    return {path: problem for curves in arms.values() for path, problem in column_problems(curves).items()}
 
 
 def move_aside(path: Path, results: Path) -> Path:
@@ -212,15 +297,11 @@ def stand_in(results: Path, key: str, cap: int) -> Path | None:
         if candidate.name == key or not is_finished(candidate):
             continue
         try:
-            config, rows = read_finished_run(candidate)
+            record = read_run(candidate)
         except CorruptRunError:
             continue
-        raised = {**config, "budget": {**config["budget"], "epochs": cap}}
-        if (
-            stopped_early(config, rows)
-            and config["budget"]["epochs"] < cap
-            and prefix + config_digest(raised) == key
-        ):
+        raised = {**record.config, "budget": {**record.config["budget"], "epochs": cap}}
+        if record.stopped_early and record.budget.epochs < cap and prefix + config_digest(raised) == key:
             return candidate
     return None
 
@@ -245,7 +326,7 @@ def load_results(root: Path) -> Any:
     """Every finished run under ``root`` as one long pandas DataFrame (one row per run and epoch).
 
     ``ModbenchError`` (one line) if ``root`` is missing, not a folder or a loop of symbolic links.
-    A finished run whose files are corrupted (``read_finished_run``: unreadable, not regular files,
+    A finished run whose files are corrupted (``read_run``: unreadable, not regular files,
     malformed, or not matching its config; ``column_problems``: without module columns the other
     runs of its arm have) is left out with a warning; ``frame.attrs["skipped"]`` maps the folder
     name of each run left out to why (empty: none)."""
@@ -257,180 +338,16 @@ def load_results(root: Path) -> Any:
     if problem is not None:
         raise ModbenchError(problem)
     load_builtin_tasks()  # the runs' env steps are checked against their task's episode length
-    found: dict[str, tuple[dict[str, Any], list[dict[str, float]]]] = {}
-    skipped: dict[str, str] = {}
-    for done in sorted(root.glob(f"*/{DONE_FILE}")):
-        try:
-            found[done.parent.name] = read_finished_run(done.parent)
-        except CorruptRunError as error:
-            skipped[done.parent.name] = str(error)
-    arms: dict[tuple[Any, Any], dict[str, list[dict[str, float]]]] = {}
-    for name, (config, rows) in found.items():
-        arms.setdefault((config.get("scenario"), config.get("arm")), {})[name] = rows
-    for curves in arms.values():
-        for name, problem in column_problems(curves).items():
-            skipped[name] = f"{root / name}: {problem}"
+    found, skipped = read_runs(root)
     for reason in skipped.values():
         log.warning("%s; left out of the results", reason)
     frames = []
-    for name, (config, rows) in found.items():
-        if name in skipped:
-            continue
-        run_dir = root / name
-        frame = pd.DataFrame(rows)
+    for record in found.values():
+        frame = pd.DataFrame(record.rows)
         for key in ("scenario", "arm", "agent", "task", "seed"):
-            frame.insert(0, key, config.get(key))
-        frame.insert(0, "run", run_dir.name)
+            frame.insert(0, key, record.config.get(key))
+        frame.insert(0, "run", record.key)
         frames.append(frame)
     result = pd.concat(frames, ignore_index=True) if frames else pd.DataFrame()
     result.attrs["skipped"] = skipped
     return result
-
-
-# --- one writer per results folder ----------------------------------------------------------------
-
-LOCK_FILE = ".lock"  # at the root of a results folder, while a process writes it
-_UNSUPPORTED = {errno.ENOLCK, errno.EOPNOTSUPP, errno.ENOSYS, errno.EINVAL}
-
-
-def _command_name() -> str:
-    """What this process is, for a lock's message: ``modbench run``, ``modbench regress``, ..."""
-    script = Path(sys.argv[0]) if sys.argv and sys.argv[0] else Path("python")
-    program = script.parent.name if script.name == "__main__.py" else script.name  # python -m NAME
-    if program == "modbench":
-        words = [a for a in sys.argv[1:] if not a.startswith("-")]
-        return f"modbench {words[0]}" if words else "modbench"
-    return "python" if program in ("-c", "-m", "-", "") else program
-
-
-def _holder(record: dict[str, Any] | None) -> str:
-    if not record:
-        return "another process (it is writing its name into the lock file)"
-    return (
-        f"{record.get('command', 'a modbench process')} (pid {record.get('pid', '?')} on host "
-        f"{record.get('host', '?')}, since {record.get('since', '?')})"
-    )
-
-
-def _read_record(fd: int) -> dict[str, Any] | None:
-    try:
-        text = os.pread(fd, 65536, 0).decode("utf-8")
-        record = json.loads(text) if text.strip() else None
-    except (OSError, ValueError):
-        return None
-    return record if isinstance(record, dict) else None
-
-
-def _alive_here(record: dict[str, Any] | None) -> bool:
-    """Whether the holder a lock file names is a process alive on this host (a lock from another
-    host counts as alive: its PID cannot be checked from here)."""
-    if not record:
-        return False
-    if record.get("host") != socket.gethostname():
-        return True
-    try:
-        pid = int(record["pid"])
-    except (KeyError, TypeError, ValueError):
-        return False
-    return process_running(pid)
-
-
-def process_running(pid: int) -> bool:
-    """Whether a process with this PID runs on this machine (one of another user's counts)."""
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:
-        return True
-    return True
-
-
-def _same_file(fd: int, path: Path) -> bool:
-    try:
-        opened, named = os.fstat(fd), os.stat(path)
-    except FileNotFoundError:
-        return False
-    return (opened.st_dev, opened.st_ino) == (named.st_dev, named.st_ino)
-
-
-def _acquire(folder: Path, path: Path) -> int:
-    """Open and lock ``path``, write this process's record into it and return the descriptor."""
-    for _ in range(10):  # a holder that releases unlinks the file: lock the one the name points to
-        fd = os.open(path, os.O_RDWR | os.O_CREAT | os.O_CLOEXEC, 0o644)
-        try:
-            try:
-                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-                supported = True
-            except BlockingIOError:
-                record = _read_record(fd)
-                for _ in range(20):  # the holder may not have written its record yet
-                    if record:
-                        break
-                    time.sleep(0.05)
-                    record = _read_record(fd)
-                raise ModbenchError(
-                    f"{folder} is in use by {_holder(record)}; wait for it or stop it"
-                ) from None
-            except OSError as error:
-                if error.errno not in _UNSUPPORTED:
-                    raise
-                supported = False  # no flock on this file system: the record is all there is
-            if supported and not _same_file(fd, path):
-                os.close(fd)
-                continue
-            previous = _read_record(fd)
-            if not supported and _alive_here(previous):
-                raise ModbenchError(f"{folder} is in use by {_holder(previous)}; wait for it or stop it")
-            if previous:
-                log.warning(
-                    "%s: taking over the stale lock of %s: that process is gone", folder, _holder(previous)
-                )
-            record = {
-                "command": _command_name(),
-                "pid": os.getpid(),
-                "host": socket.gethostname(),
-                "since": datetime.datetime.now().astimezone().isoformat(timespec="seconds"),
-            }
-            try:
-                os.ftruncate(fd, 0)
-                os.pwrite(fd, (json.dumps(record) + "\n").encode("utf-8"), 0)
-                os.fsync(fd)
-            except OSError as error:  # a full disk: leave no empty lock file behind
-                if _same_file(fd, path):  # ours (locked, or nobody's): nobody else reads it meanwhile
-                    with contextlib.suppress(OSError):
-                        path.unlink()
-                if error.errno in (errno.ENOSPC, errno.EDQUOT):
-                    raise ModbenchError(
-                        f"cannot lock {folder}: no space left on device to write {path.name}"
-                    ) from None
-                raise
-            return fd
-        except BaseException:
-            with contextlib.suppress(OSError):
-                os.close(fd)
-            raise
-    raise ModbenchError(f"{folder}: could not take the lock {path}: it keeps being replaced")
-
-
-@contextlib.contextmanager
-def locked_results(folder: Path) -> Iterator[Path]:
-    """Hold the exclusive lock of the results folder ``folder`` (created if missing) for the
-    block; yields the lock file's path.
-
-    Refused with ``ModbenchError`` (``FOLDER is in use by modbench run (pid P on host H, since
-    T); wait for it or stop it``) while another holder, in this process or another, has it. The
-    lock is released (the file removed) when the block ends, however it ends, and by the system
-    when the process dies; a lock file whose holder is gone is taken over with a warning. On a
-    file system without ``flock`` the recorded PID decides: alive on this host, refused."""
-    folder.mkdir(parents=True, exist_ok=True)
-    path = folder / LOCK_FILE
-    fd = _acquire(folder, path)
-    try:
-        yield path
-    finally:
-        try:
-            if _same_file(fd, path):  # still ours: remove it while the lock is held
-                path.unlink(missing_ok=True)
-        finally:
-            os.close(fd)

@@ -2,7 +2,8 @@
 
 What acts (``Policy``: observation/goal normalizers and the actor; what a module repository
 stores and transfers) is separate from what learns (``DDPGLearner``: critic, target networks,
-optimizers and the HER replay buffer).
+optimizers and the HER replay buffer). How a learner starts from stored modules (M-DDPG's
+transfer) is not the learner's business: ``modbench.mddpg.transfer``.
 
 Baselines details kept: observations and goals clipped to +-clip_obs, then normalized with
 running statistics updated from HER-relabelled samples of each stored batch of episodes;
@@ -17,7 +18,6 @@ replaced by a uniform random action with probability random_eps.
 from __future__ import annotations
 
 import copy
-import dataclasses
 import itertools
 from dataclasses import dataclass, fields
 
@@ -256,7 +256,7 @@ class DDPGLearner:
             torch._foreach_add_(targets, sources, alpha=1.0 - polyak)
 
 
-# --- module weights (what a repository stores and a new module starts from) --------------------
+# --- a learner's weights as arrays (what checkpoints and the module repository store) -----------
 
 
 def learner_tensors(learner: DDPGLearner) -> dict[str, np.ndarray]:
@@ -271,7 +271,8 @@ def learner_tensors(learner: DDPGLearner) -> dict[str, np.ndarray]:
 def load_learner_tensors(
     learner: DDPGLearner, tensors: dict[str, np.ndarray], partial: bool = False
 ) -> list[str]:
-    """Initialize actor, critic (and their targets) and normalizers from ``tensors`` (hard copy).
+    """Initialize actor, critic (and their targets) and normalizers from ``tensors`` (a checkpoint's,
+    or a stored module's: M-DDPG's hard copy, ``modbench.mddpg.transfer``).
 
     With ``partial``, parameters whose shapes differ are left as initialized and their names
     returned; without it any mismatch raises ``ModbenchError``.
@@ -302,81 +303,3 @@ def load_learner_tensors(
     learner.target_actor.load_state_dict(learner.policy.actor.state_dict())
     learner.target_critic.load_state_dict(learner.critic.state_dict())
     return skipped
-
-
-def average_tensors(sources: list[dict[str, np.ndarray]], weights: list[float]) -> dict[str, np.ndarray]:
-    """Weighted parameter average (soft copy); normalizer sums and counts are averaged alike."""
-    total = float(sum(weights))
-    keys = set.intersection(*(set(s) for s in sources))
-    out: dict[str, np.ndarray] = {}
-    for key in keys:
-        parts = [w / total * s[key].astype(np.float64) for s, w in zip(sources, weights, strict=True)]
-        out[key] = np.sum(parts, axis=0).astype(sources[0][key].dtype)
-    return out
-
-
-def distill_tensors(
-    learner: DDPGLearner,
-    sources: list[dict[str, np.ndarray]],
-    weights: list[float],
-    steps: int = 300,
-    states: int = 4096,
-) -> None:
-    """Soft copy by distillation: train ``learner``'s fresh actor and critic to match the
-    weight-averaged outputs of the ``sources`` (actions, and Q of those actions and of random ones).
-
-    The states are drawn from a Gaussian with the sources' averaged normalizer statistics, so no
-    environment is needed; the learner's normalizers take those averaged statistics too.
-    """
-    config = learner.config
-    teachers = []
-    for tensors in sources:
-        teacher = DDPGLearner(
-            learner.policy.obs_dim, learner.policy.goal_dim, learner.policy.action_dim, 1,
-            learner.buffer.reward_fn, dataclasses.replace(config, buffer_size=1), seed=0,
-            device=str(learner.device),
-        )  # fmt: skip
-        load_learner_tensors(teacher, tensors)
-        teachers.append(teacher)
-    averaged = average_tensors(sources, weights)
-    for name, norm in (("obs_norm", learner.policy.obs_norm), ("goal_norm", learner.policy.goal_norm)):
-        norm.load_state({k: averaged[f"{name}.{k}"] for k in ("sum", "sumsq", "count")})
-    rng = np.random.default_rng(0)
-    obs = learner.policy.obs_norm.mean + learner.policy.obs_norm.std * rng.standard_normal(
-        (states, learner.policy.obs_dim)
-    )
-    goals = learner.policy.goal_norm.mean + learner.policy.goal_norm.std * rng.standard_normal(
-        (states, learner.policy.goal_dim)
-    )
-    total = float(sum(weights))
-    with torch.no_grad():
-        target_u = sum(
-            w / total * t.policy.actor(t.policy.inputs(obs, goals))
-            for t, w in zip(teachers, weights, strict=True)
-        )
-        random_u = torch.rand_like(target_u) * 2 - 1
-        target_q = [
-            sum(
-                w / total * t.critic(torch.cat([t.policy.inputs(obs, goals), u], 1))
-                for t, w in zip(teachers, weights, strict=True)
-            )
-            for u in (target_u, random_u)
-        ]
-    x = learner.policy.inputs(obs, goals)
-    actor_opt = torch.optim.Adam(learner.policy.actor.parameters(), lr=config.lr_actor)
-    critic_opt = torch.optim.Adam(learner.critic.parameters(), lr=config.lr_critic)
-    for _ in range(steps):
-        idx = torch.from_numpy(rng.integers(0, states, config.batch_size))
-        actor_loss = (learner.policy.actor(x[idx]) - target_u[idx]).pow(2).mean()
-        critic_loss = sum(
-            (learner.critic(torch.cat([x[idx], u[idx]], 1)) - q[idx]).pow(2).mean()
-            for u, q in zip((target_u, random_u), target_q, strict=True)
-        )
-        actor_opt.zero_grad()
-        actor_loss.backward()
-        actor_opt.step()
-        critic_opt.zero_grad()
-        critic_loss.backward()
-        critic_opt.step()
-    learner.target_actor.load_state_dict(learner.policy.actor.state_dict())
-    learner.target_critic.load_state_dict(learner.critic.state_dict())

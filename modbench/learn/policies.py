@@ -14,8 +14,8 @@ how a learner observes the task (``OBSERVERS``):
 safetensors runs no code on load; a file whose metadata or shapes are not what they should be is
 refused with one line (``PolicyFileError``). The runner keeps it in each run's folder
 (``modbench.experiments.store.POLICY_FILE``).
-``PolicyController`` acts with a loaded policy, as
-deterministic test episodes do.
+``PolicyController`` is the ``Controller`` (``modbench.core.episodes``) that acts with a loaded
+policy, as deterministic test episodes do.
 """
 
 from __future__ import annotations
@@ -174,7 +174,8 @@ def load_policy(path: Path, spec: TaskSpec) -> SavedPolicy:
 
 
 class PolicyController:
-    """Acts with a saved policy, deterministically (it never explores and never learns)."""
+    """A ``Controller`` acting with a saved policy, deterministically (it never explores and never
+    learns)."""
 
     def __init__(self, saved: SavedPolicy, composer: Composer) -> None:
         self.saved = saved

@@ -90,10 +90,6 @@ class HERBuffer:
     def n_episodes(self) -> int:
         return min(self.stored, self.capacity)
 
-    @property
-    def n_transitions(self) -> int:
-        return int(self.lengths[: self.n_episodes].sum())
-
     def store(self, segment: Segment) -> None:
         length = len(segment)
         if not 1 <= length <= self.max_length:

@@ -1,6 +1,6 @@
 """The training loop shared by every agent built on the DDPG+HER learner.
 
-A ``Controller`` decides the action at each step and turns each finished episode into segments
+A ``LearningController`` decides the action at each step and turns each finished episode into segments
 for its learners: the monolithic DDPG+HER agent has one learner fed whole episodes; M-DDPG one
 learner per module, each fed the segments in which its module acted. The loop itself — collect,
 store, update, move targets, evaluate — is written once, here.
@@ -15,16 +15,16 @@ from typing import Protocol
 import gymnasium
 import numpy as np
 
-from modbench.core.episodes import Actor, Episode, module_successes, run_episode
+from modbench.core.episodes import Controller, Episode, module_successes, run_episode
 from modbench.core.errors import ModbenchError
 from modbench.core.modules import Composer
 from modbench.learn.agents import EvalPoint, TargetRun
-from modbench.learn.ddpg import DDPGLearner
+from modbench.learn.ddpg import DDPGLearner, Policy
 from modbench.learn.replay import Segment
 
 
-class Controller(Actor, Protocol):
-    """What trains: an ``Actor`` whose acting parts are the ``learners``' policies, seen the way
+class LearningController(Controller, Protocol):
+    """What trains: a ``Controller`` whose acting parts are the ``learners``' policies, seen the way
     ``observe`` names (a key of ``modbench.learn.policies.OBSERVERS``, so that the run's final policy can
     be kept), and that turns each finished episode into segments for its learners."""
 
@@ -72,7 +72,7 @@ def handover_behind(episode: Episode, composer: Composer) -> dict[str, bool]:
     return out
 
 
-def evaluate(env: gymnasium.Env, composer: Composer, controller: Actor, episodes: int) -> Evaluation:
+def evaluate(env: gymnasium.Env, composer: Composer, controller: Controller, episodes: int) -> Evaluation:
     """Deterministic test episodes: success rate, mean return, per-module success and hand-over side
     (of the episodes, the fraction in which the module handed over from behind the object: at most
     its success rate, the fraction in which it handed over at all)."""
@@ -114,7 +114,68 @@ def update_learners(learners: list[DDPGLearner], batch_size: int, updates: int, 
     return updates
 
 
-def train_loop(run: TargetRun, composer: Composer, controller: Controller) -> list[EvalPoint]:
+@dataclass(frozen=True)
+class _Recorder:
+    """What ends an epoch of ``train_loop``: the evaluation on ``run.eval_env``, its point on the
+    curve and, with ``run.checkpoint``, the run's state and the policy of the epoch saved there."""
+
+    run: TargetRun
+    composer: Composer
+    controller: LearningController
+    explore_rng: np.random.Generator
+    envs: dict[str, gymnasium.Env]
+    policies: list[Policy]
+    policies_savable: bool
+    start: float  # ``time.perf_counter()`` at the run's wall second 0
+    curve: list[EvalPoint]
+
+    def __call__(self, epoch: int, env_steps: int, updates: int) -> EvalPoint:
+        from modbench.learn.checkpoint import POLICY, save_checkpoint
+        from modbench.learn.policies import save_policy
+
+        run, controller, checkpoint = self.run, self.controller, self.run.checkpoint
+        result = evaluate(self.envs["eval"], self.composer, controller, run.budget.test_episodes)
+        point = EvalPoint(
+            epoch, env_steps, updates, time.perf_counter() - self.start, result.success_rate,
+            result.mean_return, result.module_success, result.handover_behind,
+        )  # fmt: skip
+        if run.on_epoch is not None:
+            run.on_epoch(point)
+        self.curve.append(point)
+        if checkpoint is not None:
+            state = {"epoch": epoch, "env_steps": env_steps, "updates": updates, "wall_s": point.wall_s}
+            save_checkpoint(checkpoint, controller.learners, self.explore_rng, self.envs, state, self.curve)
+            # the policy of the last epoch: the run's final policy, kept by the runner
+            if self.policies_savable:
+                save_policy(checkpoint / POLICY, self.composer.task, controller.observe, self.policies)
+        return point
+
+
+def _train_cycle(
+    run: TargetRun,
+    composer: Composer,
+    controller: LearningController,
+    explore_rng: np.random.Generator,
+    epoch: int,
+) -> tuple[int, int]:
+    """One cycle of ``train_loop``: the budget's episodes per cycle collected on ``run.env``, their
+    segments stored in the controller's learners, then its updates (``update_learners``). Returns
+    the env steps and the update rounds it made."""
+    budget = run.budget
+    episodes = [
+        run_episode(run.env, composer, controller, explore_rng) for _ in range(budget.episodes_per_cycle)
+    ]
+    stored: list[list[Segment]] = [[] for _ in controller.learners]
+    for episode in episodes:
+        for index, segment in controller.segments(episode):
+            stored[index].append(segment)
+    for learner, segments in zip(controller.learners, stored, strict=True):
+        learner.store(segments)
+    updates = update_learners(controller.learners, run.batch_size, budget.updates_per_cycle, f"epoch {epoch}")
+    return sum(len(e) for e in episodes), updates
+
+
+def train_loop(run: TargetRun, composer: Composer, controller: LearningController) -> list[EvalPoint]:
     """Epochs of (collect, store, update, move targets) cycles on ``run.env``, each followed by an
     evaluation on ``run.eval_env``.
 
@@ -123,8 +184,8 @@ def train_loop(run: TargetRun, composer: Composer, controller: Controller) -> li
     uninterrupted run (wall seconds aside); the policy of the last epoch is saved there too
     (``modbench.learn.checkpoint.POLICY``), unless an actor is not the plain network a policy file holds.
     """
-    from modbench.learn.checkpoint import POLICY, load_checkpoint, save_checkpoint
-    from modbench.learn.policies import savable, save_policy
+    from modbench.learn.checkpoint import load_checkpoint
+    from modbench.learn.policies import savable
 
     env, eval_env, budget, seed, checkpoint = run.env, run.eval_env, run.budget, run.seed, run.checkpoint
     policies = [learner.policy for learner in controller.learners]
@@ -144,43 +205,16 @@ def train_loop(run: TargetRun, composer: Composer, controller: Controller) -> li
                 run.on_epoch(point)
     start = time.perf_counter() - float(counters["wall_s"])
     env_steps, updates = int(counters["env_steps"]), int(counters["updates"])
-
-    def record(epoch: int) -> EvalPoint:
-        result = evaluate(eval_env, composer, controller, budget.test_episodes)
-        point = EvalPoint(
-            epoch, env_steps, updates, time.perf_counter() - start, result.success_rate, result.mean_return,
-            result.module_success, result.handover_behind,
-        )  # fmt: skip
-        if run.on_epoch is not None:
-            run.on_epoch(point)
-        curve.append(point)
-        if checkpoint is not None:
-            state = {"epoch": epoch, "env_steps": env_steps, "updates": updates, "wall_s": point.wall_s}
-            save_checkpoint(checkpoint, controller.learners, explore_rng, envs, state, curve)
-            if policies_savable:  # the policy of the last epoch: the run's final policy, kept by the runner
-                save_policy(checkpoint / POLICY, composer.task, controller.observe, policies)
-        return point
-
+    record = _Recorder(run, composer, controller, explore_rng, envs, policies, policies_savable, start, curve)
     if not curve:
-        record(0)
+        record(0, env_steps, updates)
     if budget.stops_after(curve):  # resumed after the stopping epoch
         return curve
     for epoch in range(int(counters["epoch"]) + 1, budget.epochs + 1):
         for _ in range(budget.cycles):
-            episodes = [
-                run_episode(env, composer, controller, explore_rng) for _ in range(budget.episodes_per_cycle)
-            ]
-            env_steps += sum(len(e) for e in episodes)
-            stored: list[list[Segment]] = [[] for _ in controller.learners]
-            for episode in episodes:
-                for index, segment in controller.segments(episode):
-                    stored[index].append(segment)
-            for learner, segments in zip(controller.learners, stored, strict=True):
-                learner.store(segments)
-            updates += update_learners(
-                controller.learners, run.batch_size, budget.updates_per_cycle, f"epoch {epoch}"
-            )
-        record(epoch)
+            steps, made = _train_cycle(run, composer, controller, explore_rng, epoch)
+            env_steps, updates = env_steps + steps, updates + made
+        record(epoch, env_steps, updates)
         if budget.stops_after(curve):
             break
     return curve

@@ -22,11 +22,14 @@ fine-tuning the transferred module adds.
 Incompatible sources (another skill, other features or shapes) are refused unless ``force``, which
 copies the parameters whose shapes fit and leaves the rest random. After training, the modules
 can be written back to a repository (``save_to``).
+
+This module is the agent: settings, the per-module learners and the ``ModularController`` that
+trains them. Choosing and copying the sources is ``modbench.mddpg.transfer``; writing the trained
+modules back is ``modbench.mddpg.repository.save_trained_modules``.
 """
 
 from __future__ import annotations
 
-import logging
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -39,32 +42,28 @@ from modbench.core.episodes import Episode
 from modbench.core.errors import ModbenchError
 from modbench.core.features import ACTION_DIM
 from modbench.core.modules import Composer, ModuleView
-from modbench.core.provenance import VERSION, git_commit
 from modbench.core.registry import task_spec
 from modbench.core.spec import TaskSpec
 from modbench.core.validate import refuse_duplicates
-from modbench.learn.agents import Budget, EvalPoint, TargetRun, register_agent
+from modbench.learn.agents import EvalPoint, TargetRun, register_agent
 from modbench.learn.base import AgentSettings, LearnerAgent
-from modbench.learn.ddpg import (
-    DDPGLearner,
-    average_tensors,
-    distill_tensors,
-    learner_tensors,
-    load_learner_tensors,
-)
+from modbench.learn.ddpg import DDPGLearner, learner_tensors
 from modbench.learn.replay import Segment
 from modbench.learn.training import train_loop
-from modbench.mddpg.repository import SHIPPED, ModuleDescriptor, ModuleRepository, RepositoryError
-from modbench.mddpg.similarity import SCORING_VERSION, Match, rank, shipped_relatedness
-
-TRANSFER_MODES = ("none", "hard", "soft")
-SOFT_METHODS = ("distill", "average")
-log = logging.getLogger(__name__)
+from modbench.mddpg.repository import SHIPPED, ModuleRepository, RepositoryError, save_trained_modules
+from modbench.mddpg.similarity import shipped_relatedness
+from modbench.mddpg.transfer import (
+    SOFT_METHODS,
+    TRANSFER_MODES,
+    ModuleTransfer,
+    TransferChoice,
+    default_transfer_note,
+)
 
 
 class ModularController:
-    """Acts with the active module's learner; feeds each learner the segments its module acted in
-    (none to a ``frozen`` module)."""
+    """M-DDPG's ``LearningController``: acts with the active module's policy; feeds each learner the
+    segments its module acted in (none to a ``frozen`` module)."""
 
     observe = "modules"  # how its policies see the task (modbench.learn.policies)
 
@@ -98,19 +97,6 @@ class ModularController:
             )
             out.append((module, segment))
         return out
-
-
-@dataclass(frozen=True)
-class TransferChoice:
-    """How one module was initialized."""
-
-    module: str
-    mode: str  # none | hard | soft | source
-    sources: tuple[tuple[str, float], ...] = ()  # (repository id, weight)
-    similarity: float | None = None
-    skipped: tuple[str, ...] = ()  # parameters left random by a forced partial copy
-    #: the similarity.SCORING_VERSION that scored ``similarity`` (None: no similarity recorded)
-    scoring_version: int | None = None
 
 
 @dataclass(frozen=True)
@@ -212,59 +198,26 @@ class MDDPGAgent(LearnerAgent):
                 f"mddpg: sources name unknown module(s) {unknown} of {spec.id}: {list(spec.module_names)}"
             )
 
+    def module_transfer(self) -> ModuleTransfer:
+        """The transfer these settings ask for (``modbench.mddpg.transfer``)."""
+        own = self.own
+        return ModuleTransfer(
+            own.transfer, own.sources, own.force, own.soft_k, own.soft_method, self.config.hidden,
+            say_default=not self.transfer_set,
+        )  # fmt: skip
+
     def _initialize(self, spec: TaskSpec, views: list[ModuleView], learners: list[DDPGLearner]) -> None:
         self._refuse_unknown_sources(spec)
         self.choices = []
         needs_repo = self.own.transfer != "none" or self.own.sources
         repository = self.repository() if needs_repo else None
         stored = repository.descriptors() if repository is not None else []
+        transfer = self.module_transfer()
         for view, learner in zip(views, learners, strict=True):
-            self.choices.append(self._initialize_module(spec, view, learner, repository, stored))
+            self.choices.append(transfer.initialize(spec, view, learner, repository, stored))
         steps = {d.id: d.env_steps for d in stored}
         used = {i for c in self.choices for i, _ in c.sources}
         self.source_steps = {i: steps[i] for i in sorted(used)}
-
-    def _initialize_module(
-        self,
-        spec: TaskSpec,
-        view: ModuleView,
-        learner: DDPGLearner,
-        repository: ModuleRepository | None,
-        stored: list[ModuleDescriptor],
-    ) -> TransferChoice:
-        name = view.spec.name
-        if repository is None or (self.own.transfer == "none" and name not in self.own.sources):
-            return TransferChoice(name, "none")
-        matches = rank(spec, view.spec, view.obs_dim, self.config.hidden, stored)
-        if name in self.own.sources:
-            ref = self.own.sources[name]
-            named = [m for m in matches if m.descriptor.ref == ref]
-            if not named:
-                known = sorted({d.ref for d in stored})
-                raise RepositoryError(
-                    f"mddpg: no stored module {ref!r} for {name!r} in {repository.root}; stored: {known}"
-                )
-            best = max(named, key=lambda m: (m.descriptor.final_success, -m.descriptor.seed))
-            self._refuse_unless_forced(name, best)
-            skipped = self._copy(learner, repository, [(best, 1.0)], self.forced(name))
-            return TransferChoice(
-                name, "source", ((best.descriptor.id, 1.0),), best.score, skipped, SCORING_VERSION
-            )
-        usable = [m for m in matches if m.compatible or self.forced(name)]
-        if not self.transfer_set:  # the run's log.txt says what the default did (as the dry run does)
-            log.info("%s", self.default_transfer_note(name, usable[0] if usable else None, repository.root))
-        if not usable:
-            return TransferChoice(name, "none")
-        chosen = usable[:1] if self.own.transfer == "hard" else usable[: self.own.soft_k]
-        weighted = [(m, m.score) for m in chosen]
-        skipped = self._copy(learner, repository, weighted, self.forced(name))
-        ids = tuple((m.descriptor.id, round(w / sum(x for _, x in weighted), 6)) for m, w in weighted)
-        mode = (
-            self.own.transfer
-            if self.own.transfer == "hard" or len(chosen) == 1
-            else f"soft-{self.own.soft_method}"
-        )
-        return TransferChoice(name, mode, ids, chosen[0].score, skipped, SCORING_VERSION)
 
     def plan_notes(self, task_id: str) -> list[str]:
         """With ``transfer`` not set: for each module ``sources`` does not name, the stored module the
@@ -275,56 +228,15 @@ class MDDPGAgent(LearnerAgent):
         spec = decomposed(task_spec(task_id), self.own.decomposition)
         repository = self.repository()
         stored = repository.descriptors()
+        transfer = self.module_transfer()
         notes = []
         for view in Composer(spec).views:
             name = view.spec.name
             if name in self.own.sources:
                 continue
-            matches = rank(spec, view.spec, view.obs_dim, self.config.hidden, stored)
-            usable = [m for m in matches if m.compatible or self.forced(name)]
-            notes.append(self.default_transfer_note(name, usable[0] if usable else None, repository.root))
+            usable = transfer.usable(spec, view, stored)
+            notes.append(default_transfer_note(name, usable[0] if usable else None, repository.root))
         return notes
-
-    @staticmethod
-    def default_transfer_note(module: str, best: Match | None, root: Path) -> str:
-        """What the default transfer does to ``module``: copy ``best``, or nothing (None)."""
-        if best is None:
-            return (
-                f"transfer not set: hard transfer finds no compatible stored module for {module} in "
-                f"{root}: it starts from scratch"
-            )
-        return (
-            f"transfer not set: hard transfer copies {best.descriptor.ref} ({best.descriptor.id}) into "
-            f"{module} (similarity {best.score:.2f})"
-        )
-
-    def forced(self, module: str) -> bool:
-        """Whether ``force`` applies to ``module``: ``force = true`` (every module) or a list naming it."""
-        return self.own.force is True or (isinstance(self.own.force, list) and module in self.own.force)
-
-    def _refuse_unless_forced(self, module: str, match: Match) -> None:
-        if match.problems and not self.forced(module):
-            raise RepositoryError(
-                f"mddpg: cannot initialize {module!r} from {match.descriptor.ref}: "
-                f"{'; '.join(match.problems)} "
-                f'(set force=true, or force=["{module}"], to copy the parameters whose shapes fit)'
-            )
-
-    def _copy(
-        self,
-        learner: DDPGLearner,
-        repository: ModuleRepository,
-        weighted: list[tuple[Match, float]],
-        partial: bool,
-    ) -> tuple[str, ...]:
-        loaded = [repository.load(m.descriptor.id).tensors for m, _ in weighted]
-        if len(loaded) == 1:
-            return tuple(load_learner_tensors(learner, loaded[0], partial=partial))
-        weights = [w for _, w in weighted]
-        if self.own.soft_method == "distill" and not any(m.problems for m, _ in weighted):
-            distill_tensors(learner, loaded, weights)
-            return ()
-        return tuple(load_learner_tensors(learner, average_tensors(loaded, weights), partial=partial))
 
     def fit(self, run: TargetRun) -> list[EvalPoint]:
         spec = decomposed(task_spec(run.task_id), self.own.decomposition)
@@ -357,27 +269,12 @@ class MDDPGAgent(LearnerAgent):
         frozen = frozenset(spec.module_names.index(name) for name in self.own.frozen)
         curve = train_loop(run, composer, ModularController(views, learners, frozen))
         if self.own.save_to:
-            self._save(spec, views, learners, run.budget, run.seed, curve)
-        return curve
-
-    def _save(
-        self, spec: TaskSpec, views: list[ModuleView], learners: list[DDPGLearner], budget: Budget, seed: int,
-        curve: list[EvalPoint],
-    ) -> None:  # fmt: skip
-        repository = ModuleRepository(Path(str(self.own.save_to)))
-        for view, learner, choice in zip(views, learners, self.choices, strict=True):
-            descriptor = ModuleDescriptor(
-                task=spec.id, module=view.spec.name, skill=view.spec.skill, simulator=spec.simulator,
-                robot=spec.robot, features=view.spec.features, achieved=view.spec.achieved,
-                subgoal=view.spec.subgoal, decomposition=spec.decomposition, handover=view.spec.handover,
-                handover_threshold=view.spec.handover_threshold, obs_dim=view.obs_dim, goal_dim=view.goal_dim,
-                action_dim=ACTION_DIM,
-                hidden=self.config.hidden, seed=seed, budget=budget.record(), env_steps=curve[-1].env_steps,
-                final_success=curve[-1].module_success.get(view.spec.name, float("nan")),
-                code_version={"modbench": VERSION, **git_commit()},
-                extra={"initialized_from": asdict(choice), "epochs_trained": curve[-1].epoch},
+            save_trained_modules(
+                ModuleRepository(Path(str(self.own.save_to))), spec, views,
+                [learner_tensors(learner) for learner in learners], [asdict(c) for c in self.choices],
+                self.config.hidden, run.budget, run.seed, curve,
             )  # fmt: skip
-            repository.save(descriptor, learner_tensors(learner))
+        return curve
 
 
 register_agent("mddpg", MDDPGAgent)

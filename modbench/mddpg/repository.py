@@ -5,6 +5,7 @@ Weights (actor, critic, observation and goal normalizer statistics) are safetens
 that cannot run code when loaded; the descriptor records the sha256 of the weights file, and
 loading checks it. Nothing is ever unpickled: an entry holding any other file (a planted
 ``.pkl``, say) is refused, and so is a weights file whose hash does not match.
+``save_trained_modules`` writes a finished M-DDPG run's modules (its ``save_to``).
 """
 
 from __future__ import annotations
@@ -20,9 +21,14 @@ import numpy as np
 from safetensors import SafetensorError
 from safetensors.numpy import load_file, save_file
 
+from modbench.core.budget import Budget, EvalPoint
 from modbench.core.decompose import unknown_skill
 from modbench.core.errors import ModbenchError
+from modbench.core.features import ACTION_DIM
 from modbench.core.files import write_json
+from modbench.core.modules import ModuleView
+from modbench.core.provenance import VERSION, git_commit
+from modbench.core.spec import TaskSpec
 from modbench.core.validate import check_dataclass, is_plain_name
 
 DESCRIPTOR = "descriptor.json"
@@ -203,3 +209,26 @@ class ModuleRepository:
                 f"{entry}: not a module entry (no {DESCRIPTOR}); remove that folder yourself"
             )
         shutil.rmtree(entry)
+
+
+def save_trained_modules(
+    repository: ModuleRepository, spec: TaskSpec, views: list[ModuleView],
+    tensors: list[dict[str, np.ndarray]], initialized_from: list[dict[str, Any]], hidden: tuple[int, ...],
+    budget: Budget, seed: int, curve: list[EvalPoint],
+) -> None:  # fmt: skip
+    """Store each module of a finished M-DDPG run (``save_to``): its learner's ``tensors``
+    (``modbench.learn.ddpg.learner_tensors``) under a descriptor of the task, the module, the run
+    and how the module was initialized (``initialized_from``, one ``TransferChoice`` as a dict)."""
+    for view, weights, choice in zip(views, tensors, initialized_from, strict=True):
+        descriptor = ModuleDescriptor(
+            task=spec.id, module=view.spec.name, skill=view.spec.skill, simulator=spec.simulator,
+            robot=spec.robot, features=view.spec.features, achieved=view.spec.achieved,
+            subgoal=view.spec.subgoal, decomposition=spec.decomposition, handover=view.spec.handover,
+            handover_threshold=view.spec.handover_threshold, obs_dim=view.obs_dim, goal_dim=view.goal_dim,
+            action_dim=ACTION_DIM,
+            hidden=hidden, seed=seed, budget=budget.record(), env_steps=curve[-1].env_steps,
+            final_success=curve[-1].module_success.get(view.spec.name, float("nan")),
+            code_version={"modbench": VERSION, **git_commit()},
+            extra={"initialized_from": choice, "epochs_trained": curve[-1].epoch},
+        )  # fmt: skip
+        repository.save(descriptor, weights)

@@ -5,9 +5,9 @@ the skill (graded: ``skills.toml`` beside this module declares how related two s
 observed canonical features, the sub-goal and achieved-goal kinds and the robot, each with a
 weight (``WEIGHTS``). The simulator's weight is larger than all the others together: a module
 learned in another simulator (whose features have other frames, scales and dynamics) always ranks
-below every module of the target's own simulator. An optional probe measures the zero-shot success
-of the stored actor on the target module; a probed ranking sorts by the mean of the two
-(``with_probe``).
+below every module of the target's own simulator. An optional probe (``modbench.mddpg.probe``,
+which runs episodes) measures the zero-shot success of the stored actor on the target module; a
+probed ranking sorts by the mean of the two (``with_probe``). Scoring here builds no environment.
 
 ``SCORING_VERSION`` names the scoring: change it whenever the score of a pair changes (a weight,
 a part, how a part is graded, the shipped ``skills.toml``), so that a recorded similarity says
@@ -25,13 +25,11 @@ from __future__ import annotations
 import functools
 from dataclasses import dataclass, replace
 from pathlib import Path
-from typing import Any
 
 from modbench.core.errors import SpecError
-from modbench.core.features import ACTION_DIM
 from modbench.core.spec import ModuleSpec, TaskSpec
 from modbench.core.validate import read_toml, refuse_unknown_keys
-from modbench.mddpg.repository import ModuleDescriptor, StoredModule
+from modbench.mddpg.repository import ModuleDescriptor
 
 #: Which scoring ``descriptor_similarity`` is: change it whenever the score of a pair changes.
 SCORING_VERSION = 1
@@ -162,49 +160,3 @@ def probed_ranking(matches: list[Match], successes: list[float]) -> list[Match]:
     """``matches`` with their probes folded in (``with_probe``), most similar first."""
     folded = [with_probe(m, s) for m, s in zip(matches, successes, strict=True)]
     return sorted(folded, key=lambda m: (-m.score, m.descriptor.id))
-
-
-def probe_success(
-    task_id: str, module_name: str, stored: StoredModule, episodes: int, seed: int = 0, partial: bool = False
-) -> float:
-    """Zero-shot success of a stored module's actor on one module of a task, over ``episodes`` episodes.
-
-    Modules before the probed one are driven by the sub-goal-seeking script of ``check_task``
-    (so that the probed module gets control in its usual states); later modules stay still. With
-    ``partial`` the parameters whose shapes fit are copied and the others stay as initialized:
-    what ``force`` would start the module from.
-    """
-    import numpy as np
-
-    from modbench.core.checks import seeking_action
-    from modbench.core.episodes import module_successes, run_episode
-    from modbench.core.modules import Composer
-    from modbench.core.registry import make_task, task_spec
-    from modbench.learn.ddpg import DDPGConfig, DDPGLearner, load_learner_tensors
-
-    spec = task_spec(task_id)
-    composer = Composer(spec)
-    index = spec.module_names.index(module_name)
-    view = composer.views[index]
-    config = DDPGConfig(hidden=stored.descriptor.hidden)
-    learner = DDPGLearner(
-        view.obs_dim, view.goal_dim, ACTION_DIM, spec.max_episode_steps, view.compute_reward, config, seed
-    )
-    load_learner_tensors(learner, stored.tensors, partial=partial)
-
-    class ProbeController:
-        def act(self, obs: dict[str, Any], active: int, rng: Any) -> Any:
-            if active < index:
-                return seeking_action(composer, obs, np.zeros(ACTION_DIM))
-            if active > index:
-                return np.zeros(ACTION_DIM, dtype=np.float32)
-            step = view.observe(obs["observation"], obs["desired_goal"])
-            return learner.policy.act(step.observation, step.desired_goal)
-
-    env = make_task(task_id)
-    env.reset(seed=seed)
-    try:
-        results = [run_episode(env, composer, ProbeController(), None) for _ in range(episodes)]
-    finally:
-        env.close()
-    return float(np.mean([module_successes(e, spec.module_names)[module_name] for e in results]))

@@ -28,7 +28,11 @@ from pathlib import Path
 from typing import Any
 
 from modbench.analysis import metrics
+from modbench.analysis.aggregate_table import Aggregate, aggregates
 from modbench.analysis.claims import Claim, thesis_claims
+from modbench.analysis.decision_table import DecisionRow, decision_rows
+from modbench.analysis.handover_table import handover_rows
+from modbench.analysis.metric_table import MetricRow, metric_rows
 from modbench.analysis.replay import (
     ReplayedFolder,
     ReplayRow,
@@ -42,22 +46,12 @@ from modbench.analysis.results import (
     ResultSet,
     load_result_set,
 )
-from modbench.analysis.rows import (
-    Aggregate,
-    DecisionRow,
-    MetricRow,
-    RunRow,
-    aggregates,
-    decision_rows,
-    handover_rows,
-    metric_rows,
-    run_rows,
-)
+from modbench.analysis.run_table import RunRow, run_rows
 from modbench.core.errors import ModbenchError
 from modbench.core.files import atomic_write_text, write_json
 from modbench.experiments.filmstrip import recorded_filmstrip
 from modbench.experiments.floors import Floor, recorded_floors
-from modbench.experiments.store import process_running
+from modbench.experiments.lock import process_running
 from modbench.reporting import tables
 
 TEMPLATE = "report.html.j2"

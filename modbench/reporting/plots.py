@@ -8,10 +8,12 @@ from typing import Any
 
 import numpy as np
 
+from modbench.analysis.aggregate_table import Aggregate
+from modbench.analysis.measures import curve_band
+from modbench.analysis.metric_table import MetricRow
 from modbench.analysis.metrics import THRESHOLD
 from modbench.analysis.replay import NO_ORIGINAL, ReplayRow
 from modbench.analysis.results import TASK, ResultSet
-from modbench.analysis.rows import Aggregate, MetricRow, curve_band
 from modbench.analysis.stats import interval_label
 from modbench.experiments.similarities import read_similarity
 

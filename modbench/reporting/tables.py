@@ -11,22 +11,15 @@ from typing import Any
 
 from modbench.analysis import metrics
 from modbench.analysis.claims import Claim
+from modbench.analysis.decision_table import MAX_INTERIMS, SEEDS_PER_INTERIM, DecisionRow
+from modbench.analysis.handover_table import handover_rows
+from modbench.analysis.measures import decomposition_label, unmatched_modules, window_span
+from modbench.analysis.metric_table import MetricRow, find_row, pair_suffix
 from modbench.analysis.replay import NO_ORIGINAL, ReplayRow
 from modbench.analysis.results import TASK, TWIN_SUFFIX, ArmCurves, ResultSet, ScenarioInfo
-from modbench.analysis.rows import (
-    MAX_INTERIMS,
-    SEEDS_PER_INTERIM,
-    DecisionRow,
-    MetricRow,
-    RunRow,
-    decomposition_label,
-    find_row,
-    handover_rows,
-    pair_suffix,
-    unmatched_modules,
-    window_span,
-)
+from modbench.analysis.run_table import RunRow
 from modbench.analysis.stats import NO_INTERVAL
+from modbench.core.budget import Budget
 from modbench.experiments.floors import FLOORS_FILE, Floor
 
 _AT = f"{metrics.THRESHOLD:.0%}"
@@ -208,9 +201,9 @@ def protocol(results: ResultSet, scenario: str, arms: list[str]) -> str:
         f"{budget.get('updates_per_cycle', '?')} updates an epoch",
         f"{budget.get('test_episodes', '?')} test episodes an evaluation",
     ]
-    if budget.get("stop_at_success") is not None:
-        window = budget.get("stop_window", metrics.TTT_WINDOW)
-        parts.append(f"stop at a mean of {window} evaluations >= {budget['stop_at_success']:.0%}")
+    stop = Budget.from_record(budget)  # checked when the results were read
+    if stop.stop_at_success is not None:
+        parts.append(f"stop at a mean of {stop.stop_window} evaluations >= {stop.stop_at_success:.0%}")
     parts.append(f"cap{'s' if len(caps) > 1 else ''} {', '.join(map(str, caps))} epochs")
     return "; ".join(parts)
 
@@ -491,7 +484,7 @@ def provenance(results: ResultSet) -> list[tuple[str, str]]:
         )
         return "; ".join(shown) if shown else "unknown"
 
-    prov = results.provenance
+    prov = [run.provenance for run in results.runs]
     packages: dict[str, list[str]] = {}
     for p in prov:
         for name, version in (p.get("packages") or {}).items():

@@ -13,9 +13,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from modbench.analysis.metric_table import find_row, metric_rows
 from modbench.analysis.regress import compare, gated_rows
 from modbench.analysis.results import load_result_set
-from modbench.analysis.rows import find_row, metric_rows, run_rows
+from modbench.analysis.run_table import run_rows
 from modbench.core.files import write_json
 from modbench.experiments import floors as floor_module
 from modbench.experiments.store import MATRIX_FILE, write_finished_run
@@ -145,12 +146,13 @@ def test_time_to_threshold_uses_each_runs_own_evaluations(results):
         "within 2 epochs (the epochs every run evaluated)"
         in row("mddpg-scratch", "ttt_seed_mean_epochs").note
     )
-    # a run the stop rule (at 60%) ended counts as reached at its last epoch, 2, even though its
-    # mean of 3 there is 0.3; its module was not what the rule looked at, so it stays censored
+    # a run the stop rule ended at one evaluation of 60% (the budget's stop_window is 1) has not
+    # reached a mean of 3 at 60% (its mean of 3 there is 0.3): censored at its last epoch, not
+    # counted as reached (Budget.stop_counts_as_reaching); nor is its module
     scratch = row("mddpg-scratch", "ttt_epochs")
-    assert scratch.value == pytest.approx((2 + 5 + 5) / 3) and scratch.n_censored == 2
+    assert scratch.value == pytest.approx(5.0) and scratch.n_censored == 3
     assert row("mddpg-scratch", "ttt_epochs", "reach_object").n_censored == 3
-    assert math.isnan(row("mddpg-scratch", "ttt_km_median_epochs").value)  # 1 of 3 reached
+    assert math.isnan(row("mddpg-scratch", "ttt_km_median_epochs").value)  # none reached
     assert "fewer than half" in row("mddpg-scratch", "ttt_km_median_epochs").note
     everyone = row("ddpg_her-scratch", "ttt_epochs")
     assert everyone.value == pytest.approx(5.0) and everyone.n_censored == 2  # [never, never, 5]
@@ -281,7 +283,7 @@ def test_report_shows_floor_twins_and_interval_kinds(tmp_path, monkeypatch):
 
 
 def test_handover_rows_read_the_handover_rate_and_side_of_each_module(tmp_path):
-    from modbench.analysis.rows import handover_rows
+    from modbench.analysis.handover_table import handover_rows
 
     runs = []
     for seed, (handed, behind) in enumerate([([1.0, 0.8, 0.9, 1.0], [0.1, 0.4, 0.5, 0.6]),
@@ -327,7 +329,7 @@ def test_the_sequential_decision_asks_for_seeds_then_decides(tmp_path):
     """3 seeds per arm: every pair continues, asking for 2 more of each; with 5 seeds of an arm that
     reaches 60% at epoch 3 against a reference that never does (censored at its cap, 5), the pair is
     decided at the first interim: faster."""
-    from modbench.analysis.rows import decision_family, decision_rows
+    from modbench.analysis.decision_table import decision_family, decision_rows
 
     results = load_result_set(write_results(tmp_path / "three"))
     scenario = results.scenarios[0]
@@ -371,7 +373,7 @@ def test_modules_are_compared_only_with_the_same_module(tmp_path):
     not the module: no module row compares them, the report lists the module as unmatched, each
     gets its own curve panel, and the module aggregate gives no probability of improvement."""
     import modbench.tasks  # noqa: F401  (registers ToyPush, whose decompositions identify the modules)
-    from modbench.analysis.rows import MODULE_SCORE, aggregates
+    from modbench.analysis.aggregate_table import MODULE_SCORE, aggregates
     from modbench.reporting import tables
 
     root = write_results(tmp_path / "results")
@@ -379,6 +381,7 @@ def test_modules_are_compared_only_with_the_same_module(tmp_path):
         config = json.loads((run / "config.json").read_text())
         config["settings"] = {"decomposition": "behind"}
         (run / "config.json").write_text(json.dumps(config))
+        (run / "run_info.json").write_text(json.dumps({"decomposition": "behind"}))  # as training records it
     results = load_result_set(root)
     behind, twin = results.arm("toy-push", "mddpg-from-reach"), results.arm("toy-push", "mddpg-scratch")
     assert behind.decomposition == "behind" and twin.decomposition == "centre"

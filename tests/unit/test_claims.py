@@ -17,9 +17,11 @@ from modbench.analysis.claims import (
     indicative,
     thesis_claims,
 )
+from modbench.analysis.metric_table import MetricRow
 from modbench.analysis.results import ArmCurves, ResultSet, ScenarioInfo
-from modbench.analysis.rows import MetricRow
+from modbench.core.budget import Budget
 from modbench.experiments.scenarios import ThesisRole
+from modbench.experiments.store import RunRecord
 
 ARMS = (("mddpg-from-reach", "mddpg"), ("ddpg_her-scratch", "ddpg_her"))
 S2_ARMS = (("mddpg-from-reach", "mddpg"), ("mddpg-from-pnp", "mddpg"), ("ddpg_her-scratch", "ddpg_her"))
@@ -43,12 +45,18 @@ def curves(
         scenario=scenario, arm=arm, agent=agent, task="t", seeds=tuple(range(n)),
         epochs=np.arange(5.0), env_steps=5000.0 * np.arange(5), success=success, returns=-50 + 50 * success,
         modules={}, wall_s=np.ones(n), wall=np.ones((n, 5)), pretraining_steps=np.zeros(n, dtype=int),
-        evaluated=np.where(stops, 2, 5), stopped=stops, stop_at=0.6 if stops.any() else None,
+        evaluated=np.where(stops, 2, 5), stopped=stops,
+        budget=Budget(epochs=4, stop_at_success=0.6, stop_window=3) if stops.any() else Budget(epochs=4),
     )  # fmt: skip
 
 
-def configs(scenarios: list[ScenarioInfo], budget: dict = BUDGET) -> list[dict]:
-    return [{"scenario": s.name, "arm": a, "budget": budget} for s in scenarios for a, _ in s.arms]
+def configs(scenarios: list[ScenarioInfo], budget: dict = BUDGET) -> list[RunRecord]:
+    """A finished run of each arm, as far as the claims read it: its scenario, arm and budget."""
+    return [
+        RunRecord(Path(f"r/{s.name}.{a}"), {"scenario": s.name, "arm": a, "budget": dict(budget)},
+                  Budget.from_record(budget), [], {}, {})
+        for s in scenarios for a, _ in s.arms
+    ]  # fmt: skip
 
 
 def result_set(finals: dict[str, list[float]], stopped: dict[str, list[bool]] | None = None) -> ResultSet:
@@ -102,7 +110,8 @@ def test_both_scenarios_needs_both_at_one_protocol():
     both = claim(thesis_claims(results, [reduction("thesis-s2", 0.9)]), "Both scenarios")
     assert both.status == NOT_MEASURED and "here: thesis-s2" in both.measured
     two = result_set(FIVE)
-    two.configs[0]["budget"] = {**BUDGET, "test_episodes": 10}  # Scenario 1's transfer arm: another protocol
+    # Scenario 1's transfer arm ran at another protocol
+    two.runs[0].config["budget"] = {**BUDGET, "test_episodes": 10}
     rows = [reduction("thesis-s1", 0.85), reduction("thesis-s2", 0.9)]
     assert (
         claim(thesis_claims(two, rows), "Both scenarios").measured

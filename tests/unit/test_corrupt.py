@@ -111,6 +111,7 @@ def test_fidelity_names_a_short_row_curve_in_one_line(tmp_path):
     run.mkdir()
     (run / "config.json").write_text(json.dumps({"task": "t", "agent": "ddpg_her", "seed": 0, "budget": {}}))
     (run / "curve.csv").write_text("epoch,env_steps,updates,wall_s,success_rate,mean_return\n0,0\n")
+    (run / "DONE").write_text("done\n")
     command = [sys.executable, "-m", "modbench", "fidelity", str(tmp_path)]
     result = subprocess.run(command, capture_output=True, text=True, timeout=120)
     assert (

@@ -14,6 +14,7 @@ from pathlib import Path
 
 import pytest
 
+from modbench.analysis.metric_table import MetricRow
 from modbench.analysis.regress import (
     compare,
     keep_rows,
@@ -22,7 +23,6 @@ from modbench.analysis.regress import (
     refuse_other_protocol,
 )
 from modbench.analysis.results import ResultSet
-from modbench.analysis.rows import MetricRow
 from modbench.cli import main
 from modbench.core.errors import ModbenchError
 from modbench.experiments.matrix import load_matrix

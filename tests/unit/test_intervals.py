@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 
 from modbench.analysis import metrics
+from modbench.analysis.aggregate_table import aggregates
 from modbench.analysis.results import ArmCurves, ResultSet, ScenarioInfo
-from modbench.analysis.rows import aggregates
 from modbench.analysis.stats import (
     NO_INTERVAL,
     bootstrap_ci,

@@ -14,15 +14,14 @@ from pathlib import Path
 import pytest
 
 from modbench.core.errors import ModbenchError
+from modbench.experiments.lock import LOCK_FILE, locked_results
 from modbench.experiments.matrix import load_matrix
 from modbench.experiments.runner import run_matrix
 from modbench.experiments.store import (
     CONFIG_FILE,
     DONE_FILE,
     ERROR_FILE,
-    LOCK_FILE,
     MATRIX_FILE,
-    locked_results,
     write_failed_run,
     write_finished_run,
 )
@@ -39,7 +38,7 @@ test_episodes = 1
 """
 HOLD = """import sys
 from pathlib import Path
-from modbench.experiments.store import locked_results
+from modbench.experiments.lock import locked_results
 with locked_results(Path(sys.argv[1])):
     print("locked", flush=True)
     sys.stdin.read()

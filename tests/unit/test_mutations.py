@@ -19,9 +19,11 @@ import torch
 from safetensors.numpy import load_file
 
 from modbench.analysis import metrics
+from modbench.analysis.aggregate_table import aggregates
 from modbench.analysis.claims import HELD, NOT_HELD, NOT_MEASURED, thesis_claims
+from modbench.analysis.metric_table import MetricRow, find_row, metric_rows
 from modbench.analysis.results import ArmCurves, ResultSet, ScenarioInfo, load_result_set
-from modbench.analysis.rows import MetricRow, aggregates, find_row, metric_rows, run_rows
+from modbench.analysis.run_table import run_rows
 from modbench.core.decompose import DEFAULT, decomposed
 from modbench.core.episodes import run_episode
 from modbench.core.files import write_json
@@ -33,8 +35,9 @@ from modbench.experiments.store import (
     CURVE_FILE,
     MATRIX_FILE,
     CorruptRunError,
+    RunRecord,
     check_curve,
-    finished_curve,
+    read_run,
     write_finished_run,
 )
 from modbench.learn import training
@@ -412,10 +415,12 @@ def _claims_results() -> ResultSet:
     scenarios = [ScenarioInfo(s, "", "t", CLAIM_ARMS, thesis=role) for s, role in ROLES.items()]
     arms = {(s.name, a): _arm(s.name, a, agent, [[0.0, 0.9, 0.9, 0.9, 0.9]] * 5) for s in scenarios
             for a, agent in CLAIM_ARMS}  # fmt: skip
-    configs = [
-        {"scenario": s.name, "arm": a, "budget": {"epochs": 4}} for s in scenarios for a, _ in CLAIM_ARMS
-    ]
-    return ResultSet(Path("r"), "m", "", {"epochs": 4}, tuple(range(5)), scenarios, arms, [], configs, [])
+    runs = [
+        RunRecord(Path(f"r/{s.name}.{a}"), {"scenario": s.name, "arm": a, "budget": {"epochs": 4}},
+                  Budget(epochs=4), [], {}, {})
+        for s in scenarios for a, _ in CLAIM_ARMS
+    ]  # fmt: skip
+    return ResultSet(Path("r"), "m", "", {"epochs": 4}, tuple(range(5)), scenarios, arms, [], runs, [])
 
 
 def _reduction(scenario: str, value: float, note: str = "") -> MetricRow:
@@ -475,7 +480,7 @@ def test_a_finished_run_with_nan_in_a_column_is_corrupt(tmp_path, column):
     cells[header.index(column)] = "nan"
     (run / CURVE_FILE).write_text("\n".join([lines[0], lines[1], ",".join(cells), *lines[3:]]) + "\n")
     with pytest.raises(CorruptRunError, match=f"{column} = nan is not a finite number"):
-        finished_curve(run)
+        read_run(run)
 
 
 # --- 9. the report's table of declared pairs holds every pair -----------------------------------

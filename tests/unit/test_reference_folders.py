@@ -12,7 +12,7 @@ import pytest
 
 from modbench.analysis.results import load_result_set
 from modbench.experiments.builtins import load_builtin_agents, load_builtin_tasks
-from modbench.experiments.store import DONE_FILE, finished_curve
+from modbench.experiments.store import DONE_FILE, read_run
 from modbench.reporting.build import measure
 
 REFERENCE = pathlib.Path(__file__).resolve().parents[2] / "reports" / "reference"
@@ -29,7 +29,7 @@ def test_every_committed_run_is_finished_and_reported(folder):
     runs = sorted(config.parent for config in folder.glob("*/config.json"))
     assert runs and all((run / DONE_FILE).exists() for run in runs), [r.name for r in runs]
     for run in runs:
-        finished_curve(run)  # sound files
+        read_run(run)  # sound files
     results = load_result_set(folder)
     assert sum(len(arm.seeds) for arm in results.arms.values()) == len(runs)
     # a campaign committed run by run names its runs still to do; none of those is a folder here

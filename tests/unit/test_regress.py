@@ -7,8 +7,8 @@ import math
 
 import pytest
 
+from modbench.analysis.metric_table import MetricRow
 from modbench.analysis.regress import compare, gated_rows, sampling_noise, tolerance
-from modbench.analysis.rows import MetricRow
 
 
 def row(metric: str, value: float, low: float, high: float, quantity: str = "reach_object") -> MetricRow:

@@ -23,6 +23,7 @@ import pytest
 
 from modbench.analysis.results import load_result_set
 from modbench.core.errors import ModbenchError
+from modbench.experiments.lock import LOCK_FILE, locked_results
 from modbench.experiments.matrix import load_matrix, train_spec
 from modbench.experiments.runner import CHECKPOINTS, MatrixReport, pending_runs, run_matrix, run_one
 from modbench.experiments.store import (
@@ -31,11 +32,9 @@ from modbench.experiments.store import (
     CURVE_FILE,
     DONE_FILE,
     ERROR_FILE,
-    LOCK_FILE,
     CorruptRunError,
-    finished_curve,
     load_results,
-    locked_results,
+    read_run,
 )
 from modbench.experiments.workers import train_run
 from modbench.learn.agents import Budget
@@ -102,7 +101,7 @@ def reference(matrix_file: Path, tmp_path_factory: pytest.TempPathFactory) -> Pa
 
 def _same_curves(results: Path, reference: Path, keys: list[str]) -> None:
     for key in keys:
-        assert _rows(finished_curve(results / key)) == _rows(finished_curve(reference / key)), key
+        assert _rows(read_run(results / key).rows) == _rows(read_run(reference / key).rows), key
 
 
 # --- 1. checkpoints are checked by their contents, not by their header alone ---------------------
@@ -254,7 +253,7 @@ def test_a_run_resumed_after_epoch_k_trains_and_evaluates_only_the_epochs_after_
     assert counted["evaluations"] == budget.epochs - k  # epochs k+1..E, not epoch 0..k again
     assert counted["updates"] == (budget.epochs - k) * budget.cycles * budget.updates_per_cycle
     assert [row["epoch"] for row in result["rows"]] == list(range(budget.epochs + 1))
-    assert _rows(result["rows"]) == _rows(finished_curve(reference / spec.key))
+    assert _rows(result["rows"]) == _rows(read_run(reference / spec.key).rows)
 
 
 # --- 2. finished runs are checked against their budget and their key ------------------------------
@@ -324,10 +323,10 @@ def test_a_finished_run_that_does_not_match_its_config_is_corrupted(reference, m
     key = load_matrix(str(matrix_file)).runs()[0].key
     run = tmp_path / key
     shutil.copytree(reference / key, run)
-    finished_curve(run)  # sound as written
+    read_run(run)  # sound as written
     mutate(run)
     with pytest.raises(CorruptRunError, match=named):
-        finished_curve(run)
+        read_run(run)
 
 
 def test_a_run_the_stop_rule_did_not_end_is_not_finished_early(reference, matrix_file, tmp_path):
@@ -339,10 +338,10 @@ def test_a_run_the_stop_rule_did_not_end_is_not_finished_early(reference, matrix
     config = json.loads((run / CONFIG_FILE).read_text())
     config["budget"]["stop_at_success"] = 0.99  # never reached by these runs
     (run / CONFIG_FILE).write_text(json.dumps(config))
-    finished_curve(run)  # the full budget: sound
+    read_run(run)  # the full budget: sound
     _cut_short(run)
     with pytest.raises(CorruptRunError, match="stop"):
-        finished_curve(run)
+        read_run(run)
 
 
 def test_the_report_lists_mismatched_runs_as_corrupted_and_the_runner_redoes_them(
@@ -382,7 +381,7 @@ def test_a_run_without_the_module_columns_of_its_arm_is_corrupted(reference, mat
     results = _copy_results(reference, tmp_path / "results")
     key = matrix.runs()[0].key
     _no_module_columns(results / key)
-    finished_curve(results / key)  # sound on its own: its arm's other runs tell
+    read_run(results / key)  # sound on its own: its arm's other runs tell
     (reason,) = [m.reason for m in load_result_set(results).missing if m.key == key]
     assert "lacks the column(s) ['success/push', 'success/reach_object']" in reason
     (arm,) = load_result_set(results).arms.values()

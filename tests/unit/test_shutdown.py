@@ -16,9 +16,10 @@ from pathlib import Path
 
 import pytest
 
+from modbench.experiments.lock import LOCK_FILE
 from modbench.experiments.matrix import load_matrix
 from modbench.experiments.runner import CHECKPOINTS, run_matrix
-from modbench.experiments.store import DONE_FILE, LOCK_FILE, load_results
+from modbench.experiments.store import DONE_FILE, load_results
 
 pytestmark = pytest.mark.slow
 

@@ -20,6 +20,7 @@ from modbench.experiments.store import LOG_FILE
 from modbench.learn.agents import Budget, make_agent
 from modbench.mddpg.repository import SHIPPED, ModuleDescriptor, ModuleRepository, RepositoryError
 from modbench.mddpg.similarity import rank
+from modbench.mddpg.transfer import default_transfer_note
 
 TASK = "modbench/ToyReach-v0"
 #: the shipped decompositions' skills and skills.toml's
@@ -146,7 +147,7 @@ def _expected_notes(**settings):
     for view in Composer(spec).views:
         usable = [m for m in rank(spec, view.spec, view.obs_dim, agent.config.hidden, stored) if m.compatible]
         best = usable[0] if usable else None
-        notes[view.spec.name] = agent.default_transfer_note(view.spec.name, best, SHIPPED)
+        notes[view.spec.name] = default_transfer_note(view.spec.name, best, SHIPPED)
     return notes
 
 

@@ -17,7 +17,8 @@ from modbench.core.modules import Composer
 from modbench.core.registry import task_spec
 from modbench.experiments import filmstrip
 from modbench.experiments.filmstrip import _Unrenderable, filmstrips, policy_run_problem, run_key
-from modbench.experiments.store import LOCK_FILE, POLICY_FILE, locked_results
+from modbench.experiments.lock import LOCK_FILE, locked_results
+from modbench.experiments.store import POLICY_FILE, write_finished_run
 from modbench.learn.checkpoint import RUN_FILE
 from modbench.learn.ddpg import DDPGConfig, Policy
 from modbench.learn.policies import load_policy, save_policy
@@ -136,7 +137,9 @@ def _run_folder(root, arm):
               "budget": {"epochs": 1}, "settings": {}}  # fmt: skip
     run_dir = root / run_key(config)
     run_dir.mkdir(parents=True)
-    (run_dir / "config.json").write_text(json.dumps(config))
+    rows = [{"epoch": e, "env_steps": 100 * e, "updates": 0, "wall_s": 0.0, "success_rate": 0.0,
+             "mean_return": 0.0} for e in (0, 1)]  # fmt: skip
+    write_finished_run(run_dir, config, {}, rows, {})  # a finished run (its curve: 2 evaluations)
     return run_dir, config
 
 

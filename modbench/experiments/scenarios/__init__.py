@@ -213,10 +213,3 @@ def _thesis_role(table: Any, arms: list[str], where: str) -> ThesisRole | None:
                 f"{where}.{key}: {table.get(key)!r} is not an arm of the scenario; arms: {arms}"
             )
     return ThesisRole(table["scenario"], table["from_reach"], table["from_other"])
-
-
-def get_scenario(name: str, path: Path | None = None) -> Scenario:
-    scenarios = load_scenarios(path)
-    if name not in scenarios:
-        raise UnknownNameError("scenario", name, sorted(scenarios))
-    return scenarios[name]
