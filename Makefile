@@ -63,54 +63,32 @@ regress-reference: install
 clean:
 	rm -rf $(VENV) build dist *.egg-info .pytest_cache .mypy_cache .ruff_cache
 
-# --- fidelity of the DDPG+HER learner; results committed under reports/reference/fidelity
+# --- fidelity of the DDPG+HER learner; results committed under reports/reference/fidelity, each a
+# matrix (its file says the protocol); finished runs are skipped: remove a run's folder to redo it
 FIDELITY := reports/reference/fidelity
 .PHONY: fidelity-reach fidelity-push fidelity-summary
 fidelity-reach: install
-	for seed in 0 1 2; do for agent in ddpg_her sb3_ddpg_her; do \
-	  rm -rf $(FIDELITY)/reach/$$agent-seed$$seed; \
-	  $(BIN)/modbench train --agent $$agent --task modbench/FetchReach-v0 --epochs 2 --cycles 10 \
-	    --seed $$seed --out $(FIDELITY)/reach/$$agent-seed$$seed || exit 1; done; done
+	$(BIN)/modbench run $(FIDELITY)/reach.toml --results $(FIDELITY)/reach --workers 1
 
 fidelity-push: install
-	for seed in 0 1; do \
-	  rm -rf $(FIDELITY)/push/ddpg_her-seed$$seed $(FIDELITY)/push/sb3_ddpg_her-seed$$seed; \
-	  $(BIN)/modbench train --agent ddpg_her --task modbench/FetchPush-v0 --epochs 100 --stop-at-success 0.5 \
-	    --seed $$seed --out $(FIDELITY)/push/ddpg_her-seed$$seed || exit 1; \
-	  $(BIN)/modbench train --agent sb3_ddpg_her --task modbench/FetchPush-v0 --epochs 20 \
-	    --seed $$seed --out $(FIDELITY)/push/sb3_ddpg_her-seed$$seed || exit 1; done
+	$(BIN)/modbench run $(FIDELITY)/push.toml --results $(FIDELITY)/push --workers $(WORKERS)
 
 fidelity-summary: install
 	$(BIN)/modbench fidelity $(FIDELITY)
 
-# --- the shipped module repository: M-DDPG from scratch on the thesis' source tasks
-SHIPPED := modbench/mddpg/shipped_modules
+# --- the shipped module repository: M-DDPG from scratch on the source tasks, its modules saved
+# into modbench/mddpg/shipped_modules; each a matrix under reports/reference/pretrain (its file says
+# the budget); finished runs are skipped: remove a run's folder to train (and save) it again
 PRETRAIN := reports/reference/pretrain
-PRETRAIN_EPOCHS ?= 3
-.PHONY: pretrain
+.PHONY: pretrain pretrain-metaworld
 pretrain: install
-	rm -rf $(PRETRAIN)/ToyReach-v0 $(PRETRAIN)/FetchReach-v0 $(PRETRAIN)/FetchPush-v0 $(PRETRAIN)/FetchPickAndPlace-v0
-	$(BIN)/modbench train --agent mddpg --task modbench/ToyReach-v0 --epochs 5 --cycles 10 --seed 0 \
-	  --set transfer=none --set save_to=$(SHIPPED) --out $(PRETRAIN)/ToyReach-v0
-	$(BIN)/modbench train --agent mddpg --task modbench/FetchReach-v0 --epochs 5 --cycles 10 --seed 0 \
-	  --set transfer=none --set save_to=$(SHIPPED) --out $(PRETRAIN)/FetchReach-v0
-	for task in FetchPush-v0 FetchPickAndPlace-v0; do \
-	  $(BIN)/modbench train --agent mddpg --task modbench/$$task --epochs $(PRETRAIN_EPOCHS) --seed 0 \
-	    --set transfer=none --set save_to=$(SHIPPED) --out $(PRETRAIN)/$$task || exit 1; done
+	$(BIN)/modbench run $(PRETRAIN)/pretrain-reach.toml --results $(PRETRAIN)/reach --workers 1
+	$(BIN)/modbench run $(PRETRAIN)/pretrain-fetch.toml --results $(PRETRAIN)/fetch --workers 1
 	$(MAKE) pretrain-metaworld
 
 # Reach modules of the other two simulators, in the shipped repository, so that a cross-simulator
 # scenario has its sources out of the box: up to 20 epochs of 10 cycles, stopping at 0.9 test
 # success (ddpg_her needed 16,000-48,000 steps on Meta-World reach-v3). The committed scenario
 # xsim-mw-reach-to-fetch-push keeps reading its own copy (reports/reference/crosssim/modules).
-.PHONY: pretrain-metaworld pretrain-robosuite
 pretrain-metaworld: install
-	rm -rf $(PRETRAIN)/MetaWorldReach-v0 $(SHIPPED)/MetaWorldReach-v0.reach.seed0
-	$(BIN)/modbench train --agent mddpg --task modbench/MetaWorldReach-v0 --epochs 20 --cycles 10 --seed 0 \
-	  --stop-at-success 0.9 --set transfer=none --set save_to=$(SHIPPED) --out $(PRETRAIN)/MetaWorldReach-v0
-	$(MAKE) pretrain-robosuite
-
-pretrain-robosuite: install
-	rm -rf $(PRETRAIN)/RobosuiteReach-v0 $(SHIPPED)/RobosuiteReach-v0.reach.seed0
-	$(BIN)/modbench train --agent mddpg --task modbench/RobosuiteReach-v0 --epochs 20 --cycles 10 --seed 0 \
-	  --stop-at-success 0.9 --set transfer=none --set save_to=$(SHIPPED) --out $(PRETRAIN)/RobosuiteReach-v0
+	$(BIN)/modbench run $(PRETRAIN)/pretrain-xsim.toml --results $(PRETRAIN)/xsim --workers 1

@@ -12,10 +12,9 @@ from typing import Any
 
 import numpy as np
 
-from modbench.core.decompose import DEFAULT, decomposed
+from modbench.core.decompose import DEFAULT
 from modbench.core.episodes import Episode
 from modbench.core.modules import Composer
-from modbench.core.registry import task_spec
 from modbench.learn.agents import EvalPoint, TargetRun
 from modbench.learn.base import AgentSettings, LearnerAgent
 from modbench.learn.ddpg import DDPGLearner
@@ -50,8 +49,11 @@ class DDPGHerAgent(LearnerAgent):
     name, Settings = "ddpg_her", DDPGHerSettings
     own: DDPGHerSettings
 
+    def decomposition(self) -> str:
+        return self.own.decomposition
+
     def fit(self, run: TargetRun) -> list[EvalPoint]:
-        spec = decomposed(task_spec(run.task_id), self.own.decomposition)
+        spec = run.task
         obs_space: Any = run.env.observation_space
         learner = DDPGLearner(
             obs_dim=obs_space["observation"].shape[0],

@@ -18,7 +18,6 @@ from dataclasses import dataclass
 
 from modbench.baselines import pretraining
 from modbench.core.errors import ModbenchError
-from modbench.core.registry import task_spec
 from modbench.learn.agents import EvalPoint, TargetRun
 from modbench.learn.base import LearnerAgent
 from modbench.learn.ddpg import learner_tensors, load_learner_tensors
@@ -67,8 +66,6 @@ class FinetuneAgent(LearnerAgent):
             }
         finally:
             source.close()
-        target = pretraining.canonical_learner(
-            task_spec(run.task_id), run.reward, self.config, seed, self.device
-        )
+        target = pretraining.canonical_learner(run.task, run.reward, self.config, seed, self.device)
         load_learner_tensors(target, tensors)
         return pretraining.train_target(target, run)

@@ -274,9 +274,7 @@ class _MetaInitAgent(LearnerAgent):
 
     def fit(self, run: TargetRun) -> list[EvalPoint]:
         tensors = self.meta_train(run.task_id, run.budget, run.seed, run.batch_size)
-        target = pretraining.canonical_learner(
-            task_spec(run.task_id), run.reward, self.config, run.seed, self.device
-        )
+        target = pretraining.canonical_learner(run.task, run.reward, self.config, run.seed, self.device)
         load_learner_tensors(target, tensors)
         return pretraining.train_target(target, run)
 

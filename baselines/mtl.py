@@ -28,7 +28,6 @@ from torch import nn
 
 from modbench.baselines import pretraining
 from modbench.core.errors import ModbenchError
-from modbench.core.registry import task_spec
 from modbench.learn.agents import EvalPoint, TargetRun
 from modbench.learn.base import LearnerAgent
 from modbench.learn.ddpg import DDPGLearner, mlp
@@ -158,7 +157,7 @@ class MultiTaskAgent(LearnerAgent):
     def fit(self, run: TargetRun) -> list[EvalPoint]:
         started = time.perf_counter()
         task_id, budget, seed, batch = run.task_id, run.budget, run.seed, run.batch_size
-        spec = task_spec(task_id)
+        spec = run.task
         sources = pretraining.open_sources(self.own.pretraining, task_id, seed)
         try:
             cycles = self.own.pretraining.cycles_per_source(self.name, budget)

@@ -225,7 +225,7 @@ def train_cycle(
 def train_target(learner: DDPGLearner, run: TargetRun) -> list[EvalPoint]:
     """The target phase: the ordinary training loop at the matrix budget (same env steps as
     ``ddpg_her``), checkpointed and resumable like every run."""
-    spec = task_spec(run.task_id)
+    spec = run.task
     controller = CanonicalController(learner, spec)
     return train_loop(run, Composer(spec), controller)
 

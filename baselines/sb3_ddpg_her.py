@@ -22,7 +22,6 @@ import numpy as np
 
 from modbench.core.features import ACTION_DIM
 from modbench.core.modules import Composer
-from modbench.core.registry import task_spec
 from modbench.learn.agents import Agent, Budget, EvalPoint, TargetRun
 from modbench.learn.training import eval_seed, evaluate
 
@@ -61,9 +60,9 @@ class SB3DDPGHerAgent(Agent):
         from stable_baselines3 import DDPG, HerReplayBuffer
         from stable_baselines3.common.noise import NormalActionNoise
 
-        task_id, budget, seed, on_epoch = run.task_id, run.budget, run.seed, run.on_epoch
+        budget, seed, on_epoch = run.budget, run.seed, run.on_epoch
         env, eval_env = run.env, run.eval_env
-        spec = task_spec(task_id)
+        spec = run.task
         horizon = spec.max_episode_steps
         episodes_per_cycle = budget.episodes_per_cycle
         model = DDPG(

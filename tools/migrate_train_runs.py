@@ -1,6 +1,9 @@
-"""Rewrite run directories that ``modbench train`` and ``modbench scenario`` wrote before they
-went through the runner (config.json, provenance.json, curve.csv, run_info.json; no DONE) into the
-runner's format, so that ``modbench report`` and the store read them like any other run:
+"""Rewrite results that older versions wrote into today's format, so that the readers hold no
+fallbacks for them (``modbench.experiments.store.read_run``, ``modbench.analysis.results``):
+
+1. Run directories that ``modbench train`` and ``modbench scenario`` wrote before they went through
+the runner (config.json, provenance.json, curve.csv, run_info.json; no DONE), into the runner's
+format, so that ``modbench report`` and the store read them like any other run:
 
 - config.json gains ``scenario`` (the task's name, as ``modbench train`` names it now), ``arm``
   (the folder's name without its ``-seedN``, else the agent), ``resolved_settings`` (the settings
@@ -10,6 +13,10 @@ runner's format, so that ``modbench report`` and the store read them like any ot
 - log.txt says that no log was kept; DONE is written last.
 
 Curves, provenance and run info are not touched. A folder that already has DONE is left alone.
+
+2. Matrix manifests (matrix.json) written before scenarios recorded their thesis role: a scenario
+without ``thesis`` that is a shipped scenario with one gains it (``Scenario.thesis``), as the
+runner records it now.
 
     python tools/migrate_train_runs.py reports/reference
 """
@@ -26,6 +33,7 @@ from modbench.experiments.store import (
     CURVE_FILE,
     DONE_FILE,
     LOG_FILE,
+    MATRIX_FILE,
     read_run,
 )
 
@@ -56,6 +64,28 @@ def migrate(run_dir: Path) -> bool:
     return True
 
 
+def migrate_manifest(path: Path) -> bool:
+    """Record the thesis role of each scenario of the manifest ``path`` that has none and is a
+    shipped scenario with one; False if nothing was added."""
+    from modbench.experiments.builtins import load_builtin_agents, load_builtin_tasks
+    from modbench.experiments.scenarios import load_scenarios
+
+    load_builtin_tasks()
+    load_builtin_agents()
+    manifest = read_json(path)
+    if not isinstance(manifest, dict) or not isinstance(manifest.get("scenarios"), list):
+        return False
+    shipped, added = load_scenarios(), False
+    for scenario in manifest["scenarios"]:
+        known = shipped.get(scenario.get("name")) if isinstance(scenario, dict) else None
+        if known is not None and known.thesis is not None and "thesis" not in scenario:
+            scenario["thesis"] = known.thesis.record()
+            added = True
+    if added:
+        write_json(path, manifest)
+    return added
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
@@ -68,6 +98,9 @@ def main() -> None:
         for config in sorted(folder.rglob(CONFIG_FILE)):
             if migrate(config.parent):
                 print(f"migrated {config.parent}")
+        for manifest in sorted(folder.rglob(MATRIX_FILE)):
+            if migrate_manifest(manifest):
+                print(f"migrated {manifest}: thesis roles recorded")
 
 
 if __name__ == "__main__":

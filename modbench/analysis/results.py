@@ -251,7 +251,7 @@ def load_result_set(root: Path) -> ResultSet:
             ScenarioInfo(s["name"], s.get("description", ""), s["target"],
                          tuple((a["name"], a["agent"]) for a in s["arms"]),
                          {a["name"]: a["twin"] for a in s["arms"] if a.get("twin")},
-                         ThesisRole(**s["thesis"]) if "thesis" in s else _shipped_role(s["name"]),
+                         ThesisRole(**s["thesis"]) if "thesis" in s else None,
                          s.get("reference"), tuple(tuple(p) for p in s.get("compare", [])))
             for s in manifest["scenarios"]
         ]  # fmt: skip
@@ -277,18 +277,6 @@ def _arm_budget(manifest: dict[str, Any], arm: str) -> Budget:
     """The budget of ``arm``'s runs in a matrix manifest (checked by ``_manifest_problem``): its
     ``arm_budget`` over the matrix's ``budget``."""
     return Budget.from_record({**manifest.get("budget", {}), **manifest.get("arm_budget", {}).get(arm, {})})
-
-
-def _shipped_role(scenario: str) -> ThesisRole | None:
-    """The thesis role of a shipped scenario of this name: for results whose ``matrix.json`` was
-    written before scenarios recorded it."""
-    from modbench.experiments.scenarios import load_scenarios
-
-    try:
-        shipped = load_scenarios().get(scenario)
-    except ModbenchError:  # the shipped scenarios' tasks are not registered in this process
-        return None
-    return shipped.thesis if shipped is not None else None
 
 
 def _read_manifest(root: Path) -> dict[str, Any] | None:

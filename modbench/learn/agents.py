@@ -24,15 +24,19 @@ from modbench.core.validate import check_device
 if TYPE_CHECKING:
     import gymnasium
 
+    from modbench.core.spec import TaskSpec
+
 
 OnEpoch = Callable[[EvalPoint], None]
 
 
 @dataclass(frozen=True)
 class TargetRun:
-    """One training run on the target task, as ``Agent.fit`` receives it."""
+    """One training run on the target task, as ``Agent.fit`` receives it: ``task`` is the target
+    task decomposed as the agent's settings say (``Agent.target``), resolved once for the run."""
 
     task_id: str
+    task: TaskSpec
     budget: Budget
     seed: int
     env: gymnasium.Env
@@ -66,6 +70,19 @@ class Agent:
     def run_info(self) -> dict[str, Any]:
         return getattr(self, "info", {})
 
+    def decomposition(self) -> str | None:
+        """The decomposition of the target task this agent's settings name (``modbench.core.decompose``:
+        a shipped name or ``FILE.toml[:NAME]``); None: the task's default."""
+        return None
+
+    def target(self, task_id: str) -> TaskSpec:
+        """``task_id`` decomposed as this agent learns it (``decomposition``): the one place an agent
+        resolves its decomposition (``TargetRun.task``, the dry run's checks)."""
+        from modbench.core.decompose import decomposed
+        from modbench.core.registry import task_spec
+
+        return decomposed(task_spec(task_id), self.decomposition())
+
     def batch_size(self, budget: Budget) -> int:
         """Samples per update under ``budget``."""
         raise NotImplementedError
@@ -94,8 +111,9 @@ class Agent:
         env, eval_env = make_task(task_id), make_task(task_id)
         try:
             run = TargetRun(
-                task_id, budget, seed, env, eval_env, self.batch_size(budget), on_epoch, checkpoint
-            )
+                task_id, self.target(task_id), budget, seed, env, eval_env, self.batch_size(budget),
+                on_epoch, checkpoint,
+            )  # fmt: skip
             return self.fit(run)
         finally:
             env.close()

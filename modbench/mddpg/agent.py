@@ -37,12 +37,11 @@ from typing import Any
 import numpy as np
 
 from modbench.core.decompose import DEFAULT as DEFAULT_DECOMPOSITION
-from modbench.core.decompose import decomposed, register_skills
+from modbench.core.decompose import register_skills
 from modbench.core.episodes import Episode
 from modbench.core.errors import ModbenchError
 from modbench.core.features import ACTION_DIM
 from modbench.core.modules import Composer, ModuleView
-from modbench.core.registry import task_spec
 from modbench.core.spec import TaskSpec
 from modbench.core.validate import refuse_duplicates
 from modbench.learn.agents import EvalPoint, TargetRun, register_agent
@@ -149,6 +148,9 @@ class MDDPGAgent(LearnerAgent):
         #: whether the settings name ``transfer``; if not, the default (hard) copy is said (``plan_notes``)
         self.transfer_set = "transfer" in settings
 
+    def decomposition(self) -> str:
+        return self.own.decomposition
+
     def run_info(self) -> dict[str, Any]:
         """How each module was initialized (with the similarity of its source and the scoring
         version that computed it), the decomposition, and the env steps the transferred modules
@@ -178,7 +180,7 @@ class MDDPGAgent(LearnerAgent):
         not a folder, ``sources`` naming a module the task (as decomposed) lacks, or a stored module
         (``task:module``) that the repository it uses (``repo``, else the shipped one) does not hold
         among other tasks' modules (a task never transfers from itself); the message lists the stored ones."""
-        spec = decomposed(task_spec(task_id), self.own.decomposition)
+        spec = self.target(task_id)
         self._refuse_unknown_sources(spec)
         if self.own.repo is None and not self.own.sources:
             return
@@ -225,7 +227,7 @@ class MDDPGAgent(LearnerAgent):
         alone (``similarity.rank``: no probe, no environment built), as training ranks them."""
         if self.transfer_set:
             return []
-        spec = decomposed(task_spec(task_id), self.own.decomposition)
+        spec = self.target(task_id)
         repository = self.repository()
         stored = repository.descriptors()
         transfer = self.module_transfer()
@@ -239,7 +241,7 @@ class MDDPGAgent(LearnerAgent):
         return notes
 
     def fit(self, run: TargetRun) -> list[EvalPoint]:
-        spec = decomposed(task_spec(run.task_id), self.own.decomposition)
+        spec = run.task
         for setting, names in (
             ("frozen", self.own.frozen),
             ("force", self.own.force if isinstance(self.own.force, list) else []),

@@ -12,6 +12,7 @@ from modbench.experiments.store import read_curve
 from modbench.learn.agents import Budget, make_agent
 
 FIDELITY = pathlib.Path(__file__).resolve().parents[2] / "reports" / "reference" / "fidelity"
+REACH_SEED0 = FIDELITY / "reach" / "FetchReach-v0.ddpg_her.seed0.b06dabe97a"  # make fidelity-reach's run
 
 
 def test_committed_summary_is_what_the_committed_runs_give():
@@ -35,7 +36,7 @@ def test_the_committed_results_show_ours_never_significantly_below_sb3():
 
 @pytest.mark.slow
 def test_a_committed_reach_run_is_reproduced_by_the_current_code():
-    committed = read_curve(FIDELITY / "reach" / "ddpg_her-seed0")
+    committed = read_curve(REACH_SEED0)
     threads = torch.get_num_threads()
     torch.set_num_threads(1)  # as 'modbench train' (--threads 1) made it: other counts sum floats otherwise
     try:
@@ -48,7 +49,7 @@ def test_a_committed_reach_run_is_reproduced_by_the_current_code():
     # sums floats in another order and the trajectories part after a few updates (measured: the
     # committed 0.0/0.4/0.5 reads 0.0/0.6/0.7 on an AMD EPYC), so there the test asks for the same
     # learning within the noise of a 10-episode reading: two binomial standard errors at p = 0.5.
-    made = json.loads((FIDELITY / "reach" / "ddpg_her-seed0" / "provenance.json").read_text())
+    made = json.loads((REACH_SEED0 / "provenance.json").read_text())
     same = made.get("cpu") == cpu_model() and made["packages"] == package_versions()
     tolerance = 1e-9 if same else 2 * (0.25 / 10) ** 0.5
     for point, row in zip(curve, committed, strict=True):

@@ -53,7 +53,7 @@ def trained(request, tmp_path_factory):
     spec = task_spec(TASK)
     env, eval_env = make_task(TASK), make_task(TASK)
     controller = _controller(request.param, spec, env)
-    run = TargetRun(TASK, TINY, 0, env, eval_env, CONFIG.batch_size, None, checkpoint)
+    run = TargetRun(TASK, spec, TINY, 0, env, eval_env, CONFIG.batch_size, None, checkpoint)
     train_loop(run, Composer(spec), controller)
     return request.param, controller, checkpoint
 
