@@ -201,6 +201,39 @@ def load_result_set(root: Path) -> ResultSet:
         ]
     else:
         expected = manifest["runs"]
+    runs, records, missing = _finished_runs(root, manifest, expected, notes)
+    arms = {}
+    for (scenario, arm), found in sorted(runs.items()):
+        if not found:
+            continue
+        arms[(scenario, arm)] = _arm_curves(scenario, arm, sorted(found, key=lambda r: r.seed), notes)
+    if manifest is not None:
+        scenarios = _scenario_infos(manifest)
+        name, description = manifest.get("name", root.name), manifest.get("description", "")
+        budget, seeds = manifest.get("budget", {}), tuple(manifest.get("seeds", ()))
+        replays: tuple[Path, ...] = tuple(Path(folder) for folder in manifest.get("replays", []))
+        for folder in replays:
+            if not is_results_folder(folder):
+                notes.append(f"{folder}, whose runs these replay, is not a results folder any more")
+    else:
+        scenarios = _scenarios_from(arms)
+        name, description = root.name, ""
+        budget = records[0].config["budget"] if records else {}
+        seeds = tuple(sorted({s for a in arms.values() for s in a.seeds}))
+        replays = ()
+    return ResultSet(
+        root, name, description, budget, seeds, scenarios, arms, missing, records, notes,
+        tuple(f for f in replays if is_results_folder(f)),
+    )  # fmt: skip
+
+
+def _finished_runs(
+    root: Path, manifest: dict[str, Any] | None, expected: list[dict[str, Any]], notes: list[str]
+) -> tuple[dict[tuple[str, str], list[RunRecord]], list[RunRecord], list[MissingRun]]:
+    """The finished runs of ``expected`` (a run without a folder of its own read from the one that
+    stands for it, ``stand_in``) by (scenario, arm) and in the order of ``expected``, and the runs
+    missing: never run, failed, corrupted (``read_run``), or without module columns the other
+    runs of their arm have (``arm_column_problems``)."""
     runs: dict[tuple[str, str], list[RunRecord]] = {}
     missing: list[MissingRun] = []
     expected_of: dict[Path, dict[str, Any]] = {}  # a finished run's folder -> its entry in expected
@@ -231,9 +264,7 @@ def load_result_set(root: Path) -> ResultSet:
         if reason is not None:
             missing.append(MissingRun(run["key"], run["scenario"], run["arm"], int(run["seed"]), reason))
     # runs without module columns the other runs of their arm have
-    lacking = {
-        path: problem for found in runs.values() for path, problem in arm_column_problems(found).items()
-    }
+    lacking = arm_column_problems([r for found in runs.values() for r in found])
     for path, run in expected_of.items():  # in the order of the expected runs
         if path in lacking:
             reason = f"corrupted ({path}: {lacking[path]}); rerun the matrix to redo it"
@@ -241,36 +272,19 @@ def load_result_set(root: Path) -> ResultSet:
     runs = {group: [r for r in found if r.run_dir not in lacking] for group, found in runs.items()}
     records = [r for found in runs.values() for r in found]
     records.sort(key=lambda r: list(expected_of).index(r.run_dir))
-    arms = {}
-    for (scenario, arm), found in sorted(runs.items()):
-        if not found:
-            continue
-        arms[(scenario, arm)] = _arm_curves(scenario, arm, sorted(found, key=lambda r: r.seed), notes)
-    if manifest is not None:
-        scenarios = [
-            ScenarioInfo(s["name"], s.get("description", ""), s["target"],
-                         tuple((a["name"], a["agent"]) for a in s["arms"]),
-                         {a["name"]: a["twin"] for a in s["arms"] if a.get("twin")},
-                         ThesisRole(**s["thesis"]) if "thesis" in s else None,
-                         s.get("reference"), tuple(tuple(p) for p in s.get("compare", [])))
-            for s in manifest["scenarios"]
-        ]  # fmt: skip
-        name, description = manifest.get("name", root.name), manifest.get("description", "")
-        budget, seeds = manifest.get("budget", {}), tuple(manifest.get("seeds", ()))
-        replays: tuple[Path, ...] = tuple(Path(folder) for folder in manifest.get("replays", []))
-        for folder in replays:
-            if not is_results_folder(folder):
-                notes.append(f"{folder}, whose runs these replay, is not a results folder any more")
-    else:
-        scenarios = _scenarios_from(arms)
-        name, description = root.name, ""
-        budget = records[0].config["budget"] if records else {}
-        seeds = tuple(sorted({s for a in arms.values() for s in a.seeds}))
-        replays = ()
-    return ResultSet(
-        root, name, description, budget, seeds, scenarios, arms, missing, records, notes,
-        tuple(f for f in replays if is_results_folder(f)),
-    )  # fmt: skip
+    return runs, records, missing
+
+
+def _scenario_infos(manifest: dict[str, Any]) -> list[ScenarioInfo]:
+    """The scenarios a matrix manifest records (checked by ``_manifest_problem``)."""
+    return [
+        ScenarioInfo(s["name"], s.get("description", ""), s["target"],
+                     tuple((a["name"], a["agent"]) for a in s["arms"]),
+                     {a["name"]: a["twin"] for a in s["arms"] if a.get("twin")},
+                     ThesisRole(**s["thesis"]) if "thesis" in s else None,
+                     s.get("reference"), tuple(tuple(p) for p in s.get("compare", [])))
+        for s in manifest["scenarios"]
+    ]  # fmt: skip
 
 
 def _arm_budget(manifest: dict[str, Any], arm: str) -> Budget:
