@@ -12,10 +12,11 @@ from typing import Any
 
 import numpy as np
 
+from modbench.core.budget import EvalPoint
 from modbench.core.decompose import DEFAULT
 from modbench.core.episodes import Episode
 from modbench.core.modules import Composer
-from modbench.learn.agents import EvalPoint, TargetRun
+from modbench.learn.agents import TargetRun
 from modbench.learn.base import AgentSettings, LearnerAgent
 from modbench.learn.ddpg import DDPGLearner
 from modbench.learn.replay import Segment

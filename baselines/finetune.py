@@ -17,8 +17,9 @@ import time
 from dataclasses import dataclass
 
 from modbench.baselines import pretraining
+from modbench.core.budget import EvalPoint
 from modbench.core.errors import ModbenchError
-from modbench.learn.agents import EvalPoint, TargetRun
+from modbench.learn.agents import TargetRun
 from modbench.learn.base import LearnerAgent
 from modbench.learn.ddpg import learner_tensors, load_learner_tensors
 

@@ -33,9 +33,10 @@ import torch
 from torch import nn
 
 from modbench.baselines import pretraining
+from modbench.core.budget import Budget, EvalPoint
 from modbench.core.errors import ModbenchError
 from modbench.core.registry import task_spec
-from modbench.learn.agents import Budget, EvalPoint, TargetRun
+from modbench.learn.agents import TargetRun
 from modbench.learn.base import LearnerAgent
 from modbench.learn.ddpg import DDPGLearner, learner_tensors, load_learner_tensors
 from modbench.learn.replay import Batch

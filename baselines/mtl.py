@@ -27,8 +27,9 @@ import torch
 from torch import nn
 
 from modbench.baselines import pretraining
+from modbench.core.budget import EvalPoint
 from modbench.core.errors import ModbenchError
-from modbench.learn.agents import EvalPoint, TargetRun
+from modbench.learn.agents import TargetRun
 from modbench.learn.base import LearnerAgent
 from modbench.learn.ddpg import DDPGLearner, mlp
 from modbench.learn.replay import Batch, HERBuffer, RewardFn

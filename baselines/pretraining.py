@@ -26,6 +26,7 @@ from typing import Any
 
 import numpy as np
 
+from modbench.core.budget import Budget, EvalPoint
 from modbench.core.episodes import Episode, run_episode
 from modbench.core.errors import ModbenchError
 from modbench.core.features import ACTION_DIM, CANONICAL_LAYOUT, embed_canonical
@@ -33,7 +34,7 @@ from modbench.core.modules import Composer
 from modbench.core.registry import make_task, task_spec
 from modbench.core.spec import TaskSpec
 from modbench.core.task import batched_reward
-from modbench.learn.agents import Budget, EvalPoint, TargetRun
+from modbench.learn.agents import TargetRun
 from modbench.learn.base import AgentSettings
 from modbench.learn.ddpg import DDPGConfig, DDPGLearner
 from modbench.learn.replay import RewardFn, Segment

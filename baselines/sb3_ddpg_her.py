@@ -20,9 +20,10 @@ from typing import Any
 
 import numpy as np
 
+from modbench.core.budget import Budget, EvalPoint
 from modbench.core.features import ACTION_DIM
 from modbench.core.modules import Composer
-from modbench.learn.agents import Agent, Budget, EvalPoint, TargetRun
+from modbench.learn.agents import Agent, TargetRun
 from modbench.learn.training import eval_seed, evaluate
 
 

@@ -33,8 +33,9 @@ def main() -> None:
     from safetensors.numpy import load_file
 
     import modbench.tasks  # noqa: F401  (registers the tasks)
+    from modbench.core.budget import Budget
     from modbench.experiments.builtins import load_builtin_agents
-    from modbench.learn.agents import Budget, make_agent
+    from modbench.learn.agents import make_agent
 
     load_builtin_agents()
     torch.set_num_threads(1)

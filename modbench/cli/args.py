@@ -12,7 +12,7 @@ from typing import TYPE_CHECKING, Any, NoReturn
 from modbench.core.errors import ModbenchError
 
 if TYPE_CHECKING:
-    from modbench.learn.agents import Budget
+    from modbench.core.budget import Budget
 
 
 EXIT_USAGE = 2
@@ -78,7 +78,7 @@ def add_budget_arguments(p: argparse.ArgumentParser | argparse._ArgumentGroup) -
     """One flag per ``Budget`` field (``--epochs``, ``--cycles``, ...), defaults from ``Budget``."""
     from dataclasses import fields
 
-    from modbench.learn.agents import Budget
+    from modbench.core.budget import Budget
 
     for f in fields(Budget):
         kind = float if f.name == "stop_at_success" else non_negative if f.name == "epochs" else positive
@@ -92,13 +92,13 @@ def budget_fields(args: argparse.Namespace) -> dict[str, Any]:
     """The budget fields given on the command line (the others keep ``Budget``'s defaults)."""
     from dataclasses import fields
 
-    from modbench.learn.agents import Budget
+    from modbench.core.budget import Budget
 
     return {f.name: getattr(args, f.name) for f in fields(Budget) if getattr(args, f.name, None) is not None}
 
 
 def budget_from(args: argparse.Namespace) -> Budget:
-    from modbench.learn.agents import Budget
+    from modbench.core.budget import Budget
 
     return Budget(**budget_fields(args))
 

@@ -24,9 +24,9 @@ from modbench.core.errors import ModbenchError
 from modbench.core.registry import task_spec
 
 if TYPE_CHECKING:
+    from modbench.core.budget import EvalPoint
     from modbench.experiments.matrix import Matrix, RunSpec
     from modbench.experiments.runner import MatrixReport
-    from modbench.learn.agents import EvalPoint
 
 
 def _train_with_bar(spec: RunSpec, out: Path, tensorboard: bool = False) -> list[dict[str, Any]]:

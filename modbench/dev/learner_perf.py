@@ -183,7 +183,8 @@ def update_cost(calls: int = 400, chunks: int = 8) -> dict[str, float]:
 def training_throughput(task_id: str, cycles: int, rounds: int) -> dict[str, float]:
     """Env steps/s of the whole training loop (thesis ratio: 100 steps, 40 updates per cycle):
     modbench ``ddpg_her`` vs SB3 ``sb3_ddpg_her``, alternating rounds of one short epoch each."""
-    from modbench.learn.agents import Budget, make_agent
+    from modbench.core.budget import Budget
+    from modbench.learn.agents import make_agent
 
     budget = Budget(epochs=1, cycles=cycles, test_episodes=1)
     steps = dict.fromkeys(("ddpg_her", "sb3_ddpg_her"), 0.0)
@@ -265,8 +266,9 @@ def epoch_breakdown(agent_name: str, task_id: str, cycles: int, **settings: Any)
     evaluation of 10 test episodes, for ``agent_name`` on ``task_id`` (a MuJoCo task)."""
     import mujoco
 
+    from modbench.core.budget import Budget
     from modbench.learn import training
-    from modbench.learn.agents import Budget, make_agent
+    from modbench.learn.agents import make_agent
     from modbench.learn.ddpg import DDPGLearner, Policy
 
     agent = make_agent(agent_name, **settings)
@@ -303,7 +305,7 @@ def peak_memory_mb(task_id: str, buffer_size: int = 1_000_000, cycles: int = 2) 
     code = (
         "import json, resource, torch; torch.set_num_threads(1)\n"
         "import modbench.tasks, modbench.baselines\n"
-        "from modbench.learn.agents import Budget, make_agent\n"
+        "from modbench.core.budget import Budget\nfrom modbench.learn.agents import make_agent\n"
         f"agent = make_agent('ddpg_her', buffer_size={buffer_size})\n"
         f"agent.train({task_id!r}, Budget(epochs=1, cycles={cycles}, test_episodes=1), seed=0)\n"
         "print(json.dumps({'peak_rss_mb': resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}))\n"

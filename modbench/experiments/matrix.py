@@ -42,6 +42,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from modbench.core.budget import Budget
 from modbench.core.decompose import decomposed, located, named_file
 from modbench.core.errors import ModbenchError
 from modbench.core.files import read_regular
@@ -51,7 +52,7 @@ from modbench.core.validate import is_plain_name, is_seed, read_toml, refuse_dup
 from modbench.experiments.plugins import Plugin, load_plugins, load_recorded, serving
 from modbench.experiments.scenarios import Arm, Scenario, load_scenarios, parse_scenarios
 from modbench.experiments.store import MATRIX_FILE, is_results_folder
-from modbench.learn.agents import Budget, make_agent
+from modbench.learn.agents import make_agent
 
 PROFILES = Path(__file__).resolve().parent / "profiles"
 MATRIX_KEYS = {

@@ -423,7 +423,8 @@ def _probe_seconds_per_env_step(spec: RunSpec, steps_per_epoch: int) -> float:
     probe's cycle time and its test episodes at the probe's test episode time. Nothing is written."""
     import torch
 
-    from modbench.learn.agents import Budget, make_agent
+    from modbench.core.budget import Budget
+    from modbench.learn.agents import make_agent
 
     settings = {k: v for k, v in spec.run_settings.items() if k != "save_to"}
     resolved = make_agent(spec.agent, **settings).settings()

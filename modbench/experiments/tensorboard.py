@@ -22,7 +22,8 @@ from typing import TYPE_CHECKING, Any
 from modbench.core.errors import ModbenchError
 
 if TYPE_CHECKING:
-    from modbench.learn.agents import EvalPoint, OnEpoch
+    from modbench.core.budget import EvalPoint
+    from modbench.learn.agents import OnEpoch
 
 #: The folder of a run's TensorBoard event files, inside the run's folder.
 TENSORBOARD_DIR = "tensorboard"

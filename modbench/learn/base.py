@@ -13,8 +13,9 @@ import dataclasses
 from dataclasses import asdict, dataclass
 from typing import Any, ClassVar
 
+from modbench.core.budget import Budget
 from modbench.core.validate import check_dataclass, refuse_unknown_keys
-from modbench.learn.agents import Agent, Budget
+from modbench.learn.agents import Agent
 from modbench.learn.ddpg import DDPGConfig
 
 

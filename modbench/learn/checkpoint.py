@@ -37,10 +37,10 @@ import torch
 from safetensors import SafetensorError, safe_open
 from safetensors.numpy import load_file, save_file
 
+from modbench.core.budget import EvalPoint
 from modbench.core.errors import ModbenchError
 from modbench.core.files import read_regular_text, write_json
 from modbench.core.records import check_curve, run_problem
-from modbench.learn.agents import EvalPoint
 from modbench.learn.ddpg import DDPGLearner, learner_tensors, load_learner_tensors
 
 ARRAYS, META = "state.safetensors", "state.json"

@@ -15,10 +15,11 @@ from typing import Protocol
 import gymnasium
 import numpy as np
 
+from modbench.core.budget import EvalPoint
 from modbench.core.episodes import Controller, Episode, module_successes, run_episode
 from modbench.core.errors import ModbenchError
 from modbench.core.modules import Composer
-from modbench.learn.agents import EvalPoint, TargetRun
+from modbench.learn.agents import TargetRun
 from modbench.learn.ddpg import DDPGLearner, Policy
 from modbench.learn.replay import Segment
 

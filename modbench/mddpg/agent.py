@@ -36,6 +36,7 @@ from typing import Any
 
 import numpy as np
 
+from modbench.core.budget import EvalPoint
 from modbench.core.decompose import DEFAULT as DEFAULT_DECOMPOSITION
 from modbench.core.decompose import register_skills
 from modbench.core.episodes import Episode
@@ -44,7 +45,7 @@ from modbench.core.features import ACTION_DIM
 from modbench.core.modules import Composer, ModuleView
 from modbench.core.spec import TaskSpec
 from modbench.core.validate import refuse_duplicates
-from modbench.learn.agents import EvalPoint, TargetRun, register_agent
+from modbench.learn.agents import TargetRun, register_agent
 from modbench.learn.base import AgentSettings, LearnerAgent
 from modbench.learn.ddpg import DDPGLearner, learner_tensors
 from modbench.learn.replay import Segment

@@ -6,10 +6,11 @@ import pathlib
 import pytest
 import torch
 
+from modbench.core.budget import Budget
 from modbench.core.provenance import cpu_model, package_versions
 from modbench.dev.fidelity import summarize
 from modbench.experiments.store import read_curve
-from modbench.learn.agents import Budget, make_agent
+from modbench.learn.agents import make_agent
 
 FIDELITY = pathlib.Path(__file__).resolve().parents[2] / "reports" / "reference" / "fidelity"
 REACH_SEED0 = FIDELITY / "reach" / "FetchReach-v0.ddpg_her.seed0.b06dabe97a"  # make fidelity-reach's run

@@ -2,14 +2,13 @@
 
 import base64
 import io
-import json
 
 import numpy as np
 import robosuite  # noqa: F401  (a missing install fails these tests; it does not skip them)
 
 from modbench.core.registry import task_spec
 from modbench.experiments.filmstrip import filmstrips
-from modbench.experiments.store import CONFIG_FILE, POLICY_FILE
+from modbench.experiments.store import POLICY_FILE, write_finished_run
 from modbench.learn.ddpg import DDPGConfig, Policy
 from modbench.learn.policies import save_policy
 
@@ -27,8 +26,11 @@ def test_a_robosuite_run_gets_a_filmstrip(tmp_path):
     spec = task_spec(TASK)
     run = tmp_path / "run"
     run.mkdir()
-    config = {"agent": "mddpg", "task": TASK, "seed": 0, "resolved_settings": {"decomposition": "centre"}}
-    (run / CONFIG_FILE).write_text(json.dumps(config))
+    config = {"agent": "mddpg", "task": TASK, "seed": 0, "budget": {"epochs": 1},
+              "resolved_settings": {"decomposition": "centre"}}  # fmt: skip
+    rows = [{"epoch": e, "env_steps": 100 * e, "updates": 0, "wall_s": 0.0, "success_rate": 0.0,
+             "mean_return": 0.0} for e in (0, 1)]  # fmt: skip
+    write_finished_run(run, config, {}, rows, {})  # a finished run of 2 evaluations
     hidden = DDPGConfig(hidden=(8,))
     policies = [Policy(v.obs_dim, v.goal_dim, 4, hidden, "cpu") for v in Composer(spec).views]
     save_policy(run / POLICY_FILE, spec, "modules", policies, run=run_key(config))

@@ -5,7 +5,8 @@ import sys
 
 import pytest
 
-from modbench.learn.agents import Budget, make_agent
+from modbench.core.budget import Budget
+from modbench.learn.agents import make_agent
 from modbench.mddpg.repository import SHIPPED, ModuleRepository
 
 SOURCES = {

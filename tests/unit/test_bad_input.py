@@ -10,9 +10,10 @@ import time
 import pytest
 
 from modbench.cli import main
+from modbench.core.budget import Budget
 from modbench.core.errors import ModbenchError
 from modbench.core.validate import is_plain_name
-from modbench.learn.agents import Budget, make_agent
+from modbench.learn.agents import make_agent
 from modbench.learn.ddpg import DDPGConfig
 
 TOP = 'name = "bad"\nseeds = [0]\n'

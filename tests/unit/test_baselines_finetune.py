@@ -4,9 +4,10 @@ import numpy as np
 import pytest
 
 from modbench.baselines.pretraining import CANONICAL_DIM, CanonicalController, Pretraining
+from modbench.core.budget import Budget
 from modbench.core.errors import ModbenchError
 from modbench.core.registry import task_spec
-from modbench.learn.agents import Budget, make_agent
+from modbench.learn.agents import make_agent
 from modbench.learn.ddpg import DDPGConfig, DDPGLearner
 
 SMALL = {"hidden": (8, 8), "batch_size": 16}

@@ -13,9 +13,10 @@ from modbench.baselines.meta import (
     query_gradient,
     reptile_gradient,
 )
+from modbench.core.budget import Budget
 from modbench.core.errors import ModbenchError
 from modbench.core.modules import sparse_reward
-from modbench.learn.agents import Budget, make_agent
+from modbench.learn.agents import make_agent
 from modbench.learn.ddpg import DDPGConfig, DDPGLearner
 from modbench.learn.replay import Segment
 

@@ -7,9 +7,10 @@ import pytest
 import torch
 
 from modbench.baselines.mtl import MultiTaskLearner, TaskConditioned, TaskContext
+from modbench.core.budget import Budget
 from modbench.core.errors import ModbenchError
 from modbench.core.modules import sparse_reward
-from modbench.learn.agents import Budget, make_agent
+from modbench.learn.agents import make_agent
 from modbench.learn.ddpg import DDPGConfig
 from modbench.learn.replay import HERBuffer, Segment
 

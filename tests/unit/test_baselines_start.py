@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 
 from modbench.baselines import pretraining
-from modbench.learn.agents import Budget, make_agent
+from modbench.core.budget import Budget
+from modbench.learn.agents import make_agent
 from modbench.learn.ddpg import learner_tensors
 
 SMALL = {"hidden": (8, 8), "batch_size": 16}

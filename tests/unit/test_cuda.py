@@ -4,7 +4,8 @@ resumes there (on a CPU-only machine the device is refused in one line: tests/un
 import pytest
 import torch
 
-from modbench.learn.agents import Budget, make_agent
+from modbench.core.budget import Budget
+from modbench.learn.agents import make_agent
 
 pytestmark = pytest.mark.skipif(not torch.cuda.is_available(), reason="needs a CUDA device")
 

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from modbench.cli import main
+from modbench.core.budget import Budget
 from modbench.core.decompose import decomposed, resolve, shipped
 from modbench.core.episodes import Episode
 from modbench.core.errors import ModbenchError, SpecError, UnknownNameError
@@ -13,7 +14,7 @@ from modbench.core.modules import BEHIND_OBJECT_OFFSET, Composer, ModuleView, ob
 from modbench.core.registry import task_ids, task_spec
 from modbench.core.spec import ALL_FEATURES, REACH_FEATURES
 from modbench.experiments.matrix import load_matrix
-from modbench.learn.agents import Budget, make_agent
+from modbench.learn.agents import make_agent
 from modbench.learn.training import handover_behind
 from modbench.mddpg.agent import ModularController
 from modbench.mddpg.repository import SHIPPED, ModuleRepository

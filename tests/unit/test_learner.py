@@ -7,9 +7,10 @@ import pytest
 import torch
 from run_state import assert_same_state
 
+from modbench.core.budget import Budget
 from modbench.core.errors import ModbenchError
 from modbench.core.modules import sparse_reward
-from modbench.learn.agents import Budget, make_agent
+from modbench.learn.agents import make_agent
 from modbench.learn.ddpg import DDPGConfig, DDPGLearner
 from modbench.learn.normalizer import Normalizer
 from modbench.learn.replay import HERBuffer, Segment

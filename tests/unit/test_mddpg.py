@@ -6,10 +6,11 @@ import pickle
 import numpy as np
 import pytest
 
+from modbench.core.budget import Budget
 from modbench.core.errors import ModbenchError
 from modbench.experiments.matrix import RunSpec
 from modbench.experiments.runner import run_one
-from modbench.learn.agents import Budget, make_agent
+from modbench.learn.agents import make_agent
 from modbench.mddpg.repository import ModuleRepository, RepositoryError
 
 TINY = Budget(epochs=1, cycles=1, updates_per_cycle=2, test_episodes=2)

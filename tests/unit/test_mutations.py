@@ -24,6 +24,7 @@ from modbench.analysis.claims import HELD, NOT_HELD, NOT_MEASURED, thesis_claims
 from modbench.analysis.metric_table import MetricRow, find_row, metric_rows
 from modbench.analysis.results import ArmCurves, ResultSet, ScenarioInfo, load_result_set
 from modbench.analysis.run_table import run_rows
+from modbench.core.budget import Budget
 from modbench.core.decompose import DEFAULT, decomposed
 from modbench.core.episodes import run_episode
 from modbench.core.files import write_json
@@ -41,7 +42,7 @@ from modbench.experiments.store import (
     write_finished_run,
 )
 from modbench.learn import training
-from modbench.learn.agents import Budget, make_agent
+from modbench.learn.agents import make_agent
 from modbench.learn.checkpoint import POLICY
 from modbench.learn.ddpg import DDPGConfig
 from modbench.learn.policies import PolicyController, load_policy

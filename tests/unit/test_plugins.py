@@ -30,7 +30,8 @@ import numpy as np
 
 from modbench.core.modules import Composer
 from modbench.core.registry import task_spec
-from modbench.learn.agents import Agent, Budget, EvalPoint, TargetRun, register_agent
+from modbench.core.budget import Budget, EvalPoint
+from modbench.learn.agents import Agent, TargetRun, register_agent
 from modbench.learn.base import AgentSettings
 from modbench.learn.training import eval_seed, evaluate
 

@@ -10,12 +10,13 @@ from safetensors.numpy import load_file, save_file
 
 from modbench.baselines.ddpg_her import MonolithicController
 from modbench.baselines.pretraining import CANONICAL_DIM, CanonicalController
+from modbench.core.budget import Budget
 from modbench.core.episodes import run_episode
 from modbench.core.modules import Composer
 from modbench.core.registry import make_task, task_spec
 from modbench.experiments.filmstrip import FRAME_EVERY, MAX_FRAMES, filmstrips, frame_stride
 from modbench.experiments.store import POLICY_FILE
-from modbench.learn.agents import Budget, TargetRun
+from modbench.learn.agents import TargetRun
 from modbench.learn.ddpg import DDPGConfig, DDPGLearner
 from modbench.learn.policies import PolicyController, PolicyFileError, load_policy
 from modbench.learn.training import eval_seed, train_loop

@@ -5,7 +5,8 @@ import sys
 
 import pytest
 
-from modbench.learn.agents import Budget, make_agent
+from modbench.core.budget import Budget
+from modbench.learn.agents import make_agent
 
 TINY = Budget(epochs=1, cycles=1, updates_per_cycle=2, test_episodes=2)
 

@@ -10,11 +10,11 @@ import pytest
 from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
 from modbench.cli import main
+from modbench.core.budget import EvalPoint
 from modbench.experiments.matrix import load_matrix
 from modbench.experiments.runner import CPU_ESTIMATES, ESTIMATE_SOURCES
 from modbench.experiments.store import CONFIG_FILE, CURVE_FILE, DONE_FILE, read_curve
 from modbench.experiments.tensorboard import TENSORBOARD_DIR, epoch_scalars
-from modbench.learn.agents import EvalPoint
 
 BUDGET = "[budget]\nepochs = 2\ncycles = 1\nupdates_per_cycle = 1\ntest_episodes = 1\n"
 ARMS = ["mddpg-from-reach", "ddpg_her-scratch"]

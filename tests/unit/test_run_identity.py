@@ -12,10 +12,11 @@ from pathlib import Path
 import pytest
 
 from modbench.cli import main
+from modbench.core.budget import Budget
 from modbench.core.errors import ModbenchError
 from modbench.experiments.matrix import load_matrix, train_spec
 from modbench.experiments.runner import plan, run_matrix
-from modbench.learn.agents import Budget, make_agent
+from modbench.learn.agents import make_agent
 from modbench.mddpg.similarity import SCORING_VERSION
 
 REPO = Path(__file__).resolve().parents[2]

@@ -22,6 +22,7 @@ from typing import Any
 import pytest
 
 from modbench.analysis.results import load_result_set
+from modbench.core.budget import Budget
 from modbench.core.errors import ModbenchError
 from modbench.experiments.lock import LOCK_FILE, locked_results
 from modbench.experiments.matrix import load_matrix, train_spec
@@ -37,7 +38,6 @@ from modbench.experiments.store import (
     read_run,
 )
 from modbench.experiments.workers import train_run
-from modbench.learn.agents import Budget
 
 META = "state.json"  # modbench.learn.checkpoint.META
 IDENTITY = "run.json"  # what a checkpoint records of its run (absent in checkpoints made before it)

@@ -13,11 +13,12 @@ import pytest
 
 from modbench.cli import main
 from modbench.core import decompose
+from modbench.core.budget import Budget
 from modbench.core.errors import ModbenchError, SpecError
 from modbench.core.modules import Composer
 from modbench.core.registry import register_task, task_ids, task_spec
 from modbench.experiments.store import LOG_FILE
-from modbench.learn.agents import Budget, make_agent
+from modbench.learn.agents import make_agent
 from modbench.mddpg.repository import SHIPPED, ModuleDescriptor, ModuleRepository, RepositoryError
 from modbench.mddpg.similarity import rank
 from modbench.mddpg.transfer import default_transfer_note

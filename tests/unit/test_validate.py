@@ -7,9 +7,10 @@ import sys
 
 import pytest
 
+from modbench.core.budget import Budget
 from modbench.core.errors import ModbenchError
 from modbench.core.validate import check_device, checked
-from modbench.learn.agents import Budget, make_agent
+from modbench.learn.agents import make_agent
 from modbench.learn.ddpg import DDPGConfig
 from modbench.mddpg.repository import SHIPPED, ModuleRepository
 
