@@ -58,6 +58,7 @@ from modbench.experiments.store import (
     is_finished,
     move_aside,
     read_run,
+    recorded_config,
     stand_in,
     write_failed_run,
     write_finished_run,
@@ -211,7 +212,7 @@ def _run_one_locked(
             )
         if os.path.lexists(run_dir / CONFIG_FILE) or os.path.lexists(run_dir / ERROR_FILE):
             what = "a failed run" if os.path.lexists(run_dir / ERROR_FILE) else "a run"
-            _refuse_another_configuration(run_dir, what, read_json(run_dir / CONFIG_FILE), expected)
+            _refuse_another_configuration(run_dir, what, recorded_config(run_dir), expected)
         checkpoint = run_dir / RUN_CHECKPOINT
         identity = run_identity(spec)
         owner = checkpoint_run(checkpoint)

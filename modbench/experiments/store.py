@@ -25,7 +25,7 @@ from typing import Any
 
 from modbench.core.budget import Budget
 from modbench.core.errors import ModbenchError
-from modbench.core.files import atomic_write_text, read_regular_text, write_json
+from modbench.core.files import atomic_write_text, read_json, read_regular_text, write_json
 from modbench.core.records import (  # what a run's files must hold; here for the store's readers
     check_curve,
     column_problems,
@@ -233,6 +233,12 @@ def read_run(run_dir: Path) -> RunRecord:
     if problem is not None:
         raise CorruptRunError(f"{run_dir}: {problem}")
     return RunRecord(run_dir, config, Budget.from_record(config["budget"]), rows, info, provenance)
+
+
+def recorded_config(run_dir: Path) -> Any:
+    """The config.json of a run that is not finished (a failed or interrupted one), as written
+    (None: missing or unreadable); a finished run is read with ``read_run``."""
+    return read_json(run_dir / CONFIG_FILE)
 
 
 def failure_of(run_dir: Path) -> str | None:
