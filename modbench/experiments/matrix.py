@@ -52,7 +52,7 @@ from modbench.core.validate import is_plain_name, is_seed, read_toml, refuse_dup
 from modbench.experiments.plugins import Plugin, load_plugins, load_recorded, serving
 from modbench.experiments.scenarios import Arm, Scenario, load_scenarios, parse_scenarios
 from modbench.experiments.store import MATRIX_FILE, is_results_folder
-from modbench.learn.agents import make_agent
+from modbench.learn.agents import make_agent, untransferred_settings
 
 PROFILES = Path(__file__).resolve().parent / "profiles"
 MATRIX_KEYS = {
@@ -302,14 +302,13 @@ class Matrix:
             raise ModbenchError(f"matrix {self.name}: unknown {kind}(s) {unknown}; it has: {known}")
 
     def without_transfer(self) -> Matrix:
-        """The same matrix with every M-DDPG arm learning from scratch (transfer ``none``, no
-        sources): what the regression gate must catch as a regression."""
+        """The same matrix with every arm learning from scratch (each agent's
+        ``Agent.untransferred`` settings): what the regression gate must catch as a regression."""
         scenarios = tuple(
             dataclasses.replace(
                 s,
                 arms=tuple(
-                    dataclasses.replace(a, settings={**a.settings, "transfer": "none", "sources": {}})
-                    if a.agent == "mddpg" else a
+                    dataclasses.replace(a, settings=untransferred_settings(a.agent, a.settings))
                     for a in s.arms
                 ),
             )

@@ -70,6 +70,13 @@ class Agent:
     def run_info(self) -> dict[str, Any]:
         return getattr(self, "info", {})
 
+    @classmethod
+    def untransferred(cls, settings: dict[str, Any]) -> dict[str, Any]:
+        """``settings`` (as a matrix arm writes them) changed to learn from scratch, transferring
+        nothing: the regression gate's control (``modbench regress --without-transfer``). An agent
+        that transfers nothing keeps them."""
+        return settings
+
     def decomposition(self) -> str | None:
         """The decomposition of the target task this agent's settings name (``modbench.core.decompose``:
         a shipped name or ``FILE.toml[:NAME]``); None: the task's default."""
@@ -139,6 +146,17 @@ def agent_names() -> list[str]:
 def agent_factory(name: str) -> AgentFactory:
     """What ``make_agent(name, ...)`` calls (a class, for the bundled agents)."""
     return _AGENTS.get(name)
+
+
+def untransferred_settings(name: str, settings: dict[str, Any]) -> dict[str, Any]:
+    """``settings`` of agent ``name`` changed to transfer nothing (``Agent.untransferred``; a
+    factory that is not an ``Agent`` class keeps them)."""
+    factory = agent_factory(name)
+    return (
+        factory.untransferred(settings)
+        if isinstance(factory, type) and issubclass(factory, Agent)
+        else settings
+    )
 
 
 def make_agent(name: str, **settings: Any) -> Agent:

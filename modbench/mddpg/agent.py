@@ -149,6 +149,10 @@ class MDDPGAgent(LearnerAgent):
         #: whether the settings name ``transfer``; if not, the default (hard) copy is said (``plan_notes``)
         self.transfer_set = "transfer" in settings
 
+    @classmethod
+    def untransferred(cls, settings: dict[str, Any]) -> dict[str, Any]:
+        return {**settings, "transfer": "none", "sources": {}}
+
     def decomposition(self) -> str:
         return self.own.decomposition
 

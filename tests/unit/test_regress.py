@@ -3,6 +3,7 @@ missing rows."""
 
 from __future__ import annotations
 
+import copy
 import math
 
 import pytest
@@ -115,3 +116,20 @@ def test_regress_refuses_another_matrix_reference_before_running_anything(tmp_pa
     )  # fmt: skip
     assert result.returncode == 2 and "this reference is for matrix 'ci', not 'smoke'" in result.stderr
     assert not (tmp_path / "results").exists()
+
+
+def test_the_gates_control_arms_transfer_nothing_as_each_agent_says(monkeypatch):
+    """``--without-transfer``: an M-DDPG arm learns from scratch (transfer none, no sources); an
+    agent that transfers nothing, or a plain factory function (a plugin's), keeps its settings."""
+    from modbench.experiments.builtins import load_builtin_agents
+    from modbench.learn.agents import register_agent, untransferred_settings
+
+    load_builtin_agents()
+    mine = {"transfer": "hard", "sources": {"reach_object": "modbench/FetchReach-v0:reach"}, "soft_k": 3}
+    assert untransferred_settings("mddpg", mine) == {"transfer": "none", "sources": {}, "soft_k": 3}
+    assert untransferred_settings("ddpg_her", {"lr_actor": 0.01}) == {"lr_actor": 0.01}
+    from modbench.learn import agents
+
+    monkeypatch.setattr(agents, "_AGENTS", copy.deepcopy(agents._AGENTS))  # the registry as it was after
+    register_agent("gate-test-factory", lambda **settings: None)  # type: ignore[arg-type,return-value]
+    assert untransferred_settings("gate-test-factory", {"sources": [1]}) == {"sources": [1]}
