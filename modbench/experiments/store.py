@@ -25,7 +25,7 @@ from typing import Any
 
 from modbench.core.budget import Budget
 from modbench.core.errors import ModbenchError
-from modbench.core.files import atomic_write_text, read_json, read_regular_text, write_json
+from modbench.core.files import atomic_write_text, read_json, read_regular, read_regular_text, write_json
 from modbench.core.records import (  # what a run's files must hold; here for the store's readers
     check_curve,
     column_problems,
@@ -204,12 +204,6 @@ class RunRecord:
         """Whether its budget's stop rule ended it before the budget's last epoch."""
         return stopped_early(self.budget, self.rows)
 
-    @property
-    def policy(self) -> Path | None:
-        """Its final policy (``POLICY_FILE``), where it kept one."""
-        path = self.run_dir / POLICY_FILE
-        return path if path.is_file() else None
-
 
 def read_run(run_dir: Path) -> RunRecord:
     """The finished run in ``run_dir``; ``CorruptRunError`` if DONE is there but the files are not
@@ -245,7 +239,11 @@ def failure_of(run_dir: Path) -> str | None:
     """The first line of a failed run's ``error.txt`` (None: the run has not failed)."""
     if not (run_dir / ERROR_FILE).exists():
         return None
-    lines = read_regular_text(run_dir / ERROR_FILE).strip().splitlines()
+    try:
+        text = read_regular(run_dir / ERROR_FILE).decode("utf-8", errors="replace")
+    except OSError as error:  # a FIFO or a folder is refused, never opened
+        return f"its {ERROR_FILE} cannot be read ({error})"
+    lines = text.strip().splitlines()
     return lines[0] if lines else "no message"
 
 

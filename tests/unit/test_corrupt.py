@@ -117,3 +117,21 @@ def test_fidelity_names_a_short_row_curve_in_one_line(tmp_path):
     assert (
         result.returncode == 2 and "not a readable run" in result.stderr and "Traceback" not in result.stderr
     )
+
+
+def test_a_failed_runs_error_file_that_is_a_fifo_or_not_utf8_is_named_not_waited_on(tmp_path):
+    """The report lists a failed run by the first line of its error.txt: a FIFO there is refused
+    without being opened (opening it would wait for a writer), bytes that are not UTF-8 are shown
+    replaced; a run without one has not failed."""
+    import os
+
+    from modbench.experiments.store import ERROR_FILE, failure_of
+
+    fifo, garbled, fine = (tmp_path / name for name in ("fifo", "garbled", "fine"))
+    for run in (fifo, garbled, fine):
+        run.mkdir()
+    os.mkfifo(fifo / ERROR_FILE)
+    assert "cannot be read" in failure_of(fifo) and "not a regular file" in failure_of(fifo)
+    (garbled / ERROR_FILE).write_bytes(b"RuntimeError: \xff\xfe broke\nTraceback ...\n")
+    assert failure_of(garbled) == "RuntimeError: \ufffd\ufffd broke"
+    assert failure_of(fine) is None
