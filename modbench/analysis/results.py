@@ -460,12 +460,9 @@ def _hands_to_a_push(spec: TaskSpec, module: str) -> bool:
 def _decomposition_of(run: RunRecord, notes: list[str]) -> tuple[str, TaskSpec | None]:
     """The decomposition of a run (run_info, else its settings, else its task's default) and its
     task spec so decomposed, as its task is registered in this process (None: it is not)."""
-    from modbench.core.decompose import decomposed
-    from modbench.core.registry import task_spec
-
     choice = run.decomposition or None
     try:
-        spec = decomposed(task_spec(run.task), choice)
+        spec = run.task_spec()
     except ModbenchError as error:
         notes.append(
             f"{run.run_dir.name}: its modules cannot be identified ({error}); they are compared by name only"

@@ -217,10 +217,9 @@ def policy_run_problem(run_dir: Path, config: dict[str, Any], recorded: str | No
 
 
 def _replay(run_dir: Path, envs: dict[str, Any]) -> dict[str, Any]:
-    from modbench.core.decompose import DEFAULT, decomposed
     from modbench.core.episodes import run_episode
     from modbench.core.modules import Composer
-    from modbench.core.registry import make_task, task_spec
+    from modbench.core.registry import make_task
     from modbench.learn.policies import PolicyController, PolicyFileError, load_policy
     from modbench.learn.training import eval_seed
 
@@ -229,7 +228,7 @@ def _replay(run_dir: Path, envs: dict[str, Any]) -> dict[str, Any]:
     except CorruptRunError as error:
         raise _Unrenderable(str(error)) from None
     task, seed, config = run.task, run.seed, run.config
-    spec = decomposed(task_spec(task), run.decomposition or DEFAULT)
+    spec = run.task_spec()
     try:
         saved = load_policy(run_dir / POLICY_FILE, spec)
     except PolicyFileError as error:

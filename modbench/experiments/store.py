@@ -21,7 +21,7 @@ import shutil
 import stat
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from modbench.core.budget import Budget
 from modbench.core.errors import ModbenchError
@@ -33,6 +33,9 @@ from modbench.core.records import (  # what a run's files must hold; here for th
     run_problem,
     stopped_early,
 )
+
+if TYPE_CHECKING:
+    from modbench.core.spec import TaskSpec
 
 log = logging.getLogger(__name__)
 
@@ -193,6 +196,15 @@ class RunRecord:
         resolved settings; "": the task's default, for a run that records none)."""
         resolved = self.config.get("resolved_settings") or {}
         return str(self.run_info.get("decomposition") or resolved.get("decomposition") or "")
+
+    def task_spec(self) -> TaskSpec:
+        """Its task as it was decomposed (``decomposition``; the task's registered one where it
+        records none), as the task is registered in this process; ``ModbenchError`` if it is not,
+        or if the decomposition cannot be found."""
+        from modbench.core.decompose import decomposed
+        from modbench.core.registry import task_spec
+
+        return decomposed(task_spec(self.task), self.decomposition or None)
 
     @property
     def pretraining_steps(self) -> int:
