@@ -277,7 +277,8 @@ def epoch_breakdown(
     from modbench.learn.ddpg import DDPGLearner, Policy
 
     agent = make_agent(agent_name, **settings)
-    adapter = type(make_task(task_id).unwrapped)
+    task = make_task(task_id)
+    adapter, horizon = type(task.unwrapped), task.unwrapped.task_spec.max_episode_steps
     with PhaseClock() as clock:
         clock.wrap(mujoco, "mj_step", PHASES["physics"])
         clock.wrap(adapter, "step", PHASES["step"])
@@ -298,6 +299,7 @@ def epoch_breakdown(
     return {
         "agent": agent_name, "cycles": cycles, "env_steps": curve[-1].env_steps, "seconds": seconds,
         "learner_updates": clock.calls.get(PHASES["update"], 0), "setup_s": setup,
+        "evaluation_steps": test_episodes * horizon,
     }  # fmt: skip
 
 
@@ -346,7 +348,7 @@ def learner_report(task_id: str, calls: int, cycles: int, rounds: int, breakdown
     verdict = "ok" if update_ok else "FAIL"
     print(f"  ratio learner / arithmetic floor = {ours / floor:.2f}  ({verdict}: <= "
           f"{MAX_UPDATE_OVER_FLOOR}); learner / bare eager = {ours / bare:.2f}", flush=True)  # fmt: skip
-    breakdown_ok = _print_breakdown(task_id, breakdown_cycles, floor / 1e3)
+    breakdown_ok = _print_breakdown(task_id, breakdown_cycles, floor / 1e3, min(ours, bare) / 1e3)
     steps = training_throughput(task_id, cycles=cycles, rounds=rounds)
     loop_ratio = steps["ddpg_her"] / steps["sb3_ddpg_her"]
     print(f"training loop on {task_id} ({cycles} cycles x 100 steps + 40 updates, {rounds} rounds):")
@@ -362,12 +364,32 @@ def learner_report(task_id: str, calls: int, cycles: int, rounds: int, breakdown
     return update_ok and breakdown_ok
 
 
-def _print_breakdown(task_id: str, cycles: int, floor_s: float) -> bool:
+def target_bounds(
+    found: dict[str, Any], epoch_s: float, floor_s: float, eager_s: float
+) -> tuple[float, float]:
+    """What one agent's breakdown ``found`` (``epoch_breakdown``) allows, on this core, of a thesis
+    epoch of ``epoch_s`` seconds: the loop / per-core limit of a loop that did nothing but its
+    physics and its updates, each at an eager update's ``eager_s`` (the arithmetic floor being
+    ``floor_s``), and the least share of the epoch an evaluation of the same episodes takes (its
+    steps at the training loop's physics per step, and nothing else)."""
+    physics, updates = found["seconds"][PHASES["physics"]], found["learner_updates"]
+    eager_best = (physics + updates * floor_s) / (physics + updates * eager_s)
+    evaluation_physics = physics / found["env_steps"] * found["evaluation_steps"] / epoch_s
+    return eager_best, evaluation_physics
+
+
+def _print_breakdown(task_id: str, cycles: int, floor_s: float, eager_s: float) -> bool:
     """Seconds per phase of a thesis epoch for ddpg_her and mddpg (measured over ``cycles`` cycles,
     scaled to 50, and one evaluation of ``TEST_EPISODES``), their env steps/s, and the per-core
     limit: the physics alone and every learner update at the arithmetic floor ``floor_s``. True if
     both agents' loops reach ``MIN_LOOP_OVER_LIMIT`` of the limit and their evaluations take at
-    most ``MAX_EVALUATION_SHARE`` of the epoch."""
+    most ``MAX_EVALUATION_SHARE`` of the epoch.
+
+    Two bounds say whether a target can be met on this core at all: the loop / limit of a loop
+    that did nothing but its physics and its updates, each at the cheapest eager update measured
+    ``eager_s`` (modbench's or the bare one); and the evaluation's physics alone (its steps at the
+    training loop's physics per step) against the epoch, the least an evaluation of the same
+    episodes costs on one core."""
     # mddpg from the shipped Reach module: its push learner gets segments (and updates) from the
     # first hand-overs on, as in the thesis' transfer arms; from scratch it would wait for them
     agents: dict[str, dict[str, Any]] = {"ddpg_her": {}, "mddpg": {"transfer": "hard"}}
@@ -391,12 +413,17 @@ def _print_breakdown(task_id: str, cycles: int, floor_s: float) -> bool:
              for n, r in found.items()}  # fmt: skip
     share = {n: per_epoch[n][evaluation] / sum(per_epoch[n].values()) for n in agents}
     updates = {n: r["learner_updates"] / r["env_steps"] for n, r in found.items()}
+    bounds = {n: target_bounds(r, sum(per_epoch[n].values()), floor_s, eager_s) for n, r in found.items()}
+    eager_best = {n: b[0] for n, b in bounds.items()}
+    evaluation_physics = {n: b[1] for n, b in bounds.items()}
     for label, rate in (
         ("env steps/s of the training loop (no evaluation)", loop),
         ("learner updates per env step", updates),
         ("per-core limit (physics alone, updates at the floor)", limit),
         ("ratio training loop / per-core limit", {n: loop[n] / limit[n] for n in agents}),
+        ("  bound: physics and eager updates (the cheapest above)", eager_best),
         (f"evaluation ({TEST_EPISODES} test episodes) / thesis epoch", share),
+        ("  bound: the evaluation's physics alone / thesis epoch", evaluation_physics),
     ):
         print(f"  {label:56s}" + "".join(f"{rate[n]:11.2f}     " for n in agents), flush=True)
     loop_ok = all(loop[n] / limit[n] >= MIN_LOOP_OVER_LIMIT for n in agents)
@@ -404,4 +431,12 @@ def _print_breakdown(task_id: str, cycles: int, floor_s: float) -> bool:
     print(f"  loop / limit: {'ok' if loop_ok else 'FAIL'} (>= {MIN_LOOP_OVER_LIMIT} for each agent); "
           f"evaluation share: {'ok' if evaluation_ok else 'FAIL'} "
           f"(<= {MAX_EVALUATION_SHARE:.0%})")  # fmt: skip
+    out_of_reach = [
+        *(f"loop / limit for {n} (bound {eager_best[n]:.2f})"
+          for n in agents if eager_best[n] < MIN_LOOP_OVER_LIMIT),
+        *(f"evaluation share for {n} (bound {evaluation_physics[n]:.0%})"
+          for n in agents if evaluation_physics[n] > MAX_EVALUATION_SHARE),
+    ]  # fmt: skip
+    if out_of_reach:
+        print("  out of reach on this core, whatever the loop's own overhead: " + "; ".join(out_of_reach))
     return loop_ok and evaluation_ok

@@ -49,3 +49,14 @@ def test_the_phase_clock_credits_nested_time_to_the_inner_phase_and_opaque_phase
     assert clock.first_entered["step"] == 0.0 and clock.first_entered["evaluation"] == 3.5
     owner.physics()  # the clock has put the original functions back
     assert clock.seconds["physics"] == 2.0
+
+
+def test_target_bounds_are_the_loop_of_physics_and_bare_updates_and_the_evaluations_physics():
+    physics = learner_perf.PHASES["physics"]
+    found = {"seconds": {physics: 3.0}, "learner_updates": 2000, "env_steps": 5000, "evaluation_steps": 5000}
+    eager_best, evaluation_physics = learner_perf.target_bounds(
+        found, epoch_s=30.0, floor_s=0.005, eager_s=0.01
+    )
+    assert eager_best == (3.0 + 2000 * 0.005) / (3.0 + 2000 * 0.01)  # 13 / 23: a 0.8 target is out of reach
+    # the evaluation's 5,000 steps cost at least their physics
+    assert evaluation_physics == pytest.approx(3.0 / 30.0)
