@@ -13,7 +13,7 @@ from typing import Any
 import numpy as np
 
 from modbench.core.features import ACTION_DIM
-from modbench.core.registry import make_task
+from modbench.core.registry import make_task, task_spec
 
 # --- learner ---------------------------------------------------------------------------------
 
@@ -277,8 +277,7 @@ def epoch_breakdown(
     from modbench.learn.ddpg import DDPGLearner, Policy
 
     agent = make_agent(agent_name, **settings)
-    task = make_task(task_id)
-    adapter, horizon = type(task.unwrapped), task.unwrapped.task_spec.max_episode_steps
+    adapter, horizon = type(make_task(task_id).unwrapped), task_spec(task_id).max_episode_steps
     with PhaseClock() as clock:
         clock.wrap(mujoco, "mj_step", PHASES["physics"])
         clock.wrap(adapter, "step", PHASES["step"])
