@@ -53,7 +53,15 @@ def cmd_perf_adapters(args: argparse.Namespace) -> int:
 
 
 def cmd_perf_learner(args: argparse.Namespace) -> int:
-    """learner update vs its arithmetic floor; a thesis epoch per phase; training loop vs SB3; memory"""
+    """learner update vs its arithmetic floor; a thesis epoch per phase, with the bounds this core
+    sets on the loop and the evaluation; training loop vs SB3; memory
+
+    Targets: the update within 1.25x the arithmetic floor (its matrix products alone), each
+    agent's training loop at 0.8 or more of the per-core limit (MuJoCo's physics alone and every
+    update at the floor), and an evaluation of 100 test episodes at most 8% of a thesis epoch.
+    Two bounds say whether this core can meet them at all: the loop of nothing but physics and
+    updates at the cheapest eager update measured, and the evaluation's physics alone. Run it on a
+    quiet machine: the exit status is 1 when a target is missed."""
     import torch
 
     from modbench.dev.learner_perf import learner_report
