@@ -347,7 +347,7 @@ def learner_report(task_id: str, calls: int, cycles: int, rounds: int, breakdown
     verdict = "ok" if update_ok else "FAIL"
     print(f"  ratio learner / arithmetic floor = {ours / floor:.2f}  ({verdict}: <= "
           f"{MAX_UPDATE_OVER_FLOOR}); learner / bare eager = {ours / bare:.2f}", flush=True)  # fmt: skip
-    breakdown_ok = _print_breakdown(task_id, breakdown_cycles, floor / 1e3, min(ours, bare) / 1e3)
+    breakdown_ok = _print_breakdown(task_id, breakdown_cycles, max(40, calls // 4))
     steps = training_throughput(task_id, cycles=cycles, rounds=rounds)
     loop_ratio = steps["ddpg_her"] / steps["sb3_ddpg_her"]
     print(f"training loop on {task_id} ({cycles} cycles x 100 steps + 40 updates, {rounds} rounds):")
@@ -377,22 +377,31 @@ def target_bounds(
     return eager_best, evaluation_physics
 
 
-def _print_breakdown(task_id: str, cycles: int, floor_s: float, eager_s: float) -> bool:
+def _print_breakdown(task_id: str, cycles: int, calls: int) -> bool:
     """Seconds per phase of a thesis epoch for ddpg_her and mddpg (measured over ``cycles`` cycles,
     scaled to 50, and one evaluation of ``TEST_EPISODES``), their env steps/s, and the per-core
-    limit: the physics alone and every learner update at the arithmetic floor ``floor_s``. True if
-    both agents' loops reach ``MIN_LOOP_OVER_LIMIT`` of the limit and their evaluations take at
-    most ``MAX_EVALUATION_SHARE`` of the epoch.
+    limit: the physics alone and every learner update at the arithmetic floor. True if both
+    agents' loops reach ``MIN_LOOP_OVER_LIMIT`` of the limit and their evaluations take at most
+    ``MAX_EVALUATION_SHARE`` of the epoch.
 
     Two bounds say whether a target can be met on this core at all: the loop / limit of a loop
     that did nothing but its physics and its updates, each at the cheapest eager update measured
-    ``eager_s`` (modbench's or the bare one); and the evaluation's physics alone (its steps at the
-    training loop's physics per step) against the epoch, the least an evaluation of the same
-    episodes costs on one core."""
+    (modbench's or the bare one); and the evaluation's physics alone (its steps at the training
+    loop's physics per step) against the epoch, the least an evaluation of the same episodes costs
+    on one core. A shared core's speed drifts from minute to minute, so the floor and the eager
+    update are timed again (``calls`` each) just before and just after each agent's breakdown,
+    and that agent's limit and bounds use the mean of the two."""
     # mddpg from the shipped Reach module: its push learner gets segments (and updates) from the
     # first hand-overs on, as in the thesis' transfer arms; from scratch it would wait for them
     agents: dict[str, dict[str, Any]] = {"ddpg_her": {}, "mddpg": {"transfer": "hard"}}
-    found = {name: epoch_breakdown(name, task_id, cycles, **settings) for name, settings in agents.items()}
+    found, floor_s, eager_s, around = {}, {}, {}, {}
+    for name, settings in agents.items():
+        before = update_cost(calls=calls)
+        found[name] = epoch_breakdown(name, task_id, cycles, **settings)
+        after = update_cost(calls=calls)
+        floor_s[name] = (before[FLOOR] + after[FLOOR]) / 2e3
+        eager_s[name] = min(before[UPDATE] + after[UPDATE], before[BARE] + after[BARE]) / 2e3
+        around[name] = f"{before[FLOOR]:.2f} and {after[FLOOR]:.2f} ms"
     evaluation = PHASES["evaluation"]
     per_epoch = {
         name: {phase: s * (1 if phase == evaluation else 50 / cycles) for phase, s in r["seconds"].items()}
@@ -406,13 +415,17 @@ def _print_breakdown(task_id: str, cycles: int, floor_s: float, eager_s: float) 
         cells = [f"{per_epoch[n][phase]:9.2f} s {shares[n]:3.0f}%" for n in agents]
         print(f"  {phase:56s}" + "".join(f"{c:>16s}" for c in cells))
     print(f"  {'total':56s}" + "".join(f"{sum(per_epoch[n].values()):9.2f} s     " for n in agents))
+    print("  the arithmetic floor just before and after each breakdown: "
+          + "; ".join(f"{around[n]} ({n})" for n in agents))  # fmt: skip
     training = {n: sum(r["seconds"].values()) - r["seconds"][evaluation] for n, r in found.items()}
     loop = {n: r["env_steps"] / training[n] for n, r in found.items()}
-    limit = {n: r["env_steps"] / (r["seconds"][PHASES["physics"]] + r["learner_updates"] * floor_s)
+    limit = {n: r["env_steps"] / (r["seconds"][PHASES["physics"]] + r["learner_updates"] * floor_s[n])
              for n, r in found.items()}  # fmt: skip
     share = {n: per_epoch[n][evaluation] / sum(per_epoch[n].values()) for n in agents}
     updates = {n: r["learner_updates"] / r["env_steps"] for n, r in found.items()}
-    bounds = {n: target_bounds(r, sum(per_epoch[n].values()), floor_s, eager_s) for n, r in found.items()}
+    bounds = {
+        n: target_bounds(r, sum(per_epoch[n].values()), floor_s[n], eager_s[n]) for n, r in found.items()
+    }
     eager_best = {n: b[0] for n, b in bounds.items()}
     evaluation_physics = {n: b[1] for n, b in bounds.items()}
     for label, rate in (
@@ -420,7 +433,7 @@ def _print_breakdown(task_id: str, cycles: int, floor_s: float, eager_s: float) 
         ("learner updates per env step", updates),
         ("per-core limit (physics alone, updates at the floor)", limit),
         ("ratio training loop / per-core limit", {n: loop[n] / limit[n] for n in agents}),
-        ("  bound: physics and eager updates (the cheapest above)", eager_best),
+        ("  bound: physics and eager updates, nothing else", eager_best),
         (f"evaluation ({TEST_EPISODES} test episodes) / thesis epoch", share),
         ("  bound: the evaluation's physics alone / thesis epoch", evaluation_physics),
     ):
