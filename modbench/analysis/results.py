@@ -190,18 +190,19 @@ def load_result_set(root: Path) -> ResultSet:
         raise ModbenchError(f"{root}: no such results folder (run 'modbench run PROFILE --results {root}')")
     manifest = _read_manifest(root)
     notes: list[str] = []
+    read: dict[Path, RunRecord] = {}  # runs already read to learn their identity
     if manifest is None:
         notes.append(
             f"{root} has no {MATRIX_FILE} (written by 'modbench run'): the runs it should hold are "
             "unknown, so missing runs cannot be named; every finished run found is used."
         )
         expected = [
-            {"key": done.parent.name, **_run_identity(done.parent)}
+            {"key": done.parent.name, **_run_identity(done.parent, read)}
             for done in sorted(root.glob(f"*/{DONE_FILE}"))
         ]
     else:
         expected = manifest["runs"]
-    runs, records, missing = _finished_runs(root, manifest, expected, notes)
+    runs, records, missing = _finished_runs(root, manifest, expected, notes, read)
     arms = {}
     for (scenario, arm), found in sorted(runs.items()):
         if not found:
@@ -228,12 +229,16 @@ def load_result_set(root: Path) -> ResultSet:
 
 
 def _finished_runs(
-    root: Path, manifest: dict[str, Any] | None, expected: list[dict[str, Any]], notes: list[str]
+    root: Path,
+    manifest: dict[str, Any] | None,
+    expected: list[dict[str, Any]],
+    notes: list[str],
+    read: dict[Path, RunRecord],
 ) -> tuple[dict[tuple[str, str], list[RunRecord]], list[RunRecord], list[MissingRun]]:
     """The finished runs of ``expected`` (a run without a folder of its own read from the one that
-    stands for it, ``stand_in``) by (scenario, arm) and in the order of ``expected``, and the runs
-    missing: never run, failed, corrupted (``read_run``), or without module columns the other
-    runs of their arm have (``arm_column_problems``)."""
+    stands for it, ``stand_in``; one in ``read`` not read again) by (scenario, arm) and in the
+    order of ``expected``, and the runs missing: never run, failed, corrupted (``read_run``), or
+    without module columns the other runs of their arm have (``arm_column_problems``)."""
     runs: dict[tuple[str, str], list[RunRecord]] = {}
     missing: list[MissingRun] = []
     expected_of: dict[Path, dict[str, Any]] = {}  # a finished run's folder -> its entry in expected
@@ -251,7 +256,7 @@ def _finished_runs(
                 run_dir = standing
         if (run_dir / DONE_FILE).exists():
             try:
-                record = read_run(run_dir)
+                record = read.get(run_dir) or read_run(run_dir)
             except CorruptRunError as error:
                 reason = f"corrupted ({error}); rerun the matrix to redo it"
             else:
@@ -271,7 +276,8 @@ def _finished_runs(
             missing.append(MissingRun(run["key"], run["scenario"], run["arm"], int(run["seed"]), reason))
     runs = {group: [r for r in found if r.run_dir not in lacking] for group, found in runs.items()}
     records = [r for found in runs.values() for r in found]
-    records.sort(key=lambda r: list(expected_of).index(r.run_dir))
+    order = {path: index for index, path in enumerate(expected_of)}
+    records.sort(key=lambda r: order[r.run_dir])
     return runs, records, missing
 
 
@@ -366,13 +372,14 @@ def _manifest_problem(manifest: Any) -> str | None:
     return None
 
 
-def _run_identity(run_dir: Path) -> dict[str, Any]:
+def _run_identity(run_dir: Path, read: dict[Path, RunRecord]) -> dict[str, Any]:
     """Scenario, arm and seed of a finished run found without a manifest (a corrupted one is
-    listed under placeholders, as missing)."""
+    listed under placeholders, as missing); the run read is kept in ``read``."""
     try:
         record = read_run(run_dir)
     except CorruptRunError:
         return {"scenario": "-", "arm": "?", "seed": 0}
+    read[run_dir] = record
     return {"scenario": record.scenario, "arm": record.arm, "seed": record.seed}
 
 
