@@ -298,7 +298,7 @@ def epoch_breakdown(
     return {
         "agent": agent_name, "cycles": cycles, "env_steps": curve[-1].env_steps, "seconds": seconds,
         "learner_updates": clock.calls.get(PHASES["update"], 0), "setup_s": setup,
-        "evaluation_steps": test_episodes * horizon,
+        "evaluation_steps": test_episodes * horizon,  # Fetch ends no episode before its horizon
     }  # fmt: skip
 
 

@@ -51,7 +51,7 @@ def test_the_phase_clock_credits_nested_time_to_the_inner_phase_and_opaque_phase
     assert clock.seconds["physics"] == 2.0
 
 
-def test_target_bounds_are_the_loop_of_physics_and_bare_updates_and_the_evaluations_physics():
+def test_target_bounds_are_the_loop_of_physics_and_eager_updates_and_the_evaluations_physics():
     physics = learner_perf.PHASES["physics"]
     found = {"seconds": {physics: 3.0}, "learner_updates": 2000, "env_steps": 5000, "evaluation_steps": 5000}
     eager_best, evaluation_physics = learner_perf.target_bounds(
