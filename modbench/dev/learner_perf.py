@@ -407,25 +407,24 @@ def _print_breakdown(task_id: str, cycles: int, calls: int) -> bool:
         name: {phase: s * (1 if phase == evaluation else 50 / cycles) for phase, s in r["seconds"].items()}
         for name, r in found.items()
     }
+    epoch_s = {name: sum(phases.values()) for name, phases in per_epoch.items()}
     print(f"a thesis epoch on {task_id} (50 cycles x 2 episodes x 40 updates, then {TEST_EPISODES} test "
           f"episodes), seconds per phase (measured over {cycles} cycles, scaled):")  # fmt: skip
     print(f"  {'phase':56s}" + "".join(f"{name:>16s}" for name in agents))
     for phase in PHASES.values():
-        shares = {n: 100 * per_epoch[n][phase] / sum(per_epoch[n].values()) for n in agents}
+        shares = {n: 100 * per_epoch[n][phase] / epoch_s[n] for n in agents}
         cells = [f"{per_epoch[n][phase]:9.2f} s {shares[n]:3.0f}%" for n in agents]
         print(f"  {phase:56s}" + "".join(f"{c:>16s}" for c in cells))
-    print(f"  {'total':56s}" + "".join(f"{sum(per_epoch[n].values()):9.2f} s     " for n in agents))
+    print(f"  {'total':56s}" + "".join(f"{epoch_s[n]:9.2f} s     " for n in agents))
     print("  the arithmetic floor just before and after each breakdown: "
           + "; ".join(f"{around[n]} ({n})" for n in agents))  # fmt: skip
     training = {n: sum(r["seconds"].values()) - r["seconds"][evaluation] for n, r in found.items()}
     loop = {n: r["env_steps"] / training[n] for n, r in found.items()}
     limit = {n: r["env_steps"] / (r["seconds"][PHASES["physics"]] + r["learner_updates"] * floor_s[n])
              for n, r in found.items()}  # fmt: skip
-    share = {n: per_epoch[n][evaluation] / sum(per_epoch[n].values()) for n in agents}
+    share = {n: per_epoch[n][evaluation] / epoch_s[n] for n in agents}
     updates = {n: r["learner_updates"] / r["env_steps"] for n, r in found.items()}
-    bounds = {
-        n: target_bounds(r, sum(per_epoch[n].values()), floor_s[n], eager_s[n]) for n, r in found.items()
-    }
+    bounds = {n: target_bounds(r, epoch_s[n], floor_s[n], eager_s[n]) for n, r in found.items()}
     eager_best = {n: b[0] for n, b in bounds.items()}
     evaluation_physics = {n: b[1] for n, b in bounds.items()}
     for label, rate in (
