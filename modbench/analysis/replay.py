@@ -14,7 +14,10 @@ or of one the stop rule ended). The two curves are compared over the evaluations
 - **different**: otherwise.
 
 Training is seeded and runs one torch thread, so on the same CPU model with the same packages a
-replay is expected to be identical. Another CPU model may round floating-point sums differently;
+replay is expected to be identical. The same model name is not enough: one name ("AMD EPYC")
+covers processors whose kernels sum floats differently, so a CPU counts as the same only where
+both runs recorded its vendor, family, model and stepping and torch's kernel instruction set
+(``provenance.cpu_identity``). Another CPU model may round floating-point sums differently;
 from the first rounding that differs, the two runs are two draws of the same seed, and only their
 first evaluations can be expected within noise. Each row therefore names both CPUs and the
 packages that differ.
@@ -38,6 +41,7 @@ from modbench.analysis.claims import NOT_MEASURED, Claim, thesis_claims
 from modbench.analysis.metric_table import metric_rows
 from modbench.analysis.results import load_result_set
 from modbench.analysis.run_table import RunRow, run_rows
+from modbench.core.provenance import same_cpu
 from modbench.core.records import KEY_FIELDS
 from modbench.experiments.floors import recorded_floors
 from modbench.experiments.store import RunRecord, read_run, read_runs
@@ -75,6 +79,7 @@ class ReplayRow:
     first_difference: int | None
     cpu: str
     original_cpu: str
+    same_cpu: bool | None  # None: the same CPU name, but a run did not record the processor's identity
     packages_differ: tuple[str, ...]  # "name a -> b" for each package whose version differs
     original_commit: str
     commit: str
@@ -84,7 +89,7 @@ class ReplayRow:
     @property
     def same_machine_kind(self) -> bool:
         """The same CPU model and packages: where a replay is expected to be identical."""
-        return self.cpu == self.original_cpu and not self.packages_differ
+        return self.same_cpu is True and not self.packages_differ
 
     @property
     def explanation(self) -> str:
@@ -95,7 +100,12 @@ class ReplayRow:
             "same CPU model and packages"
             if self.same_machine_kind
             else "; ".join(
-                ([f"another CPU ({self.original_cpu})"] if self.cpu != self.original_cpu else [])
+                ([f"another CPU ({self.original_cpu})"] if self.same_cpu is False else [])
+                + (
+                    [f"a CPU of the same name ({self.original_cpu}), its family and model not recorded"]
+                    if self.same_cpu is None
+                    else []
+                )
                 + ([f"packages differ: {', '.join(self.packages_differ)}"] if self.packages_differ else [])
             )
         )
@@ -185,6 +195,7 @@ def replay_rows(run_dirs: list[Path], folders: list[Path]) -> list[ReplayRow]:
                 first_difference=match.first_difference,
                 cpu=_cpu(provenance),
                 original_cpu=_cpu(before_provenance) if original is not None else "",
+                same_cpu=same_cpu(before_provenance, provenance) if original is not None else None,
                 packages_differ=_packages_differ(before_provenance, provenance)
                 if original is not None
                 else (),
@@ -202,7 +213,8 @@ def _success(rows: list[dict[str, float]]) -> tuple[float, ...]:
 
 
 def _cpu(provenance: dict[str, Any]) -> str:
-    return str(provenance.get("cpu") or "unknown CPU")
+    name = str(provenance.get("cpu") or "unknown CPU")
+    return f"{name}, {provenance['cpu_id']}" if provenance.get("cpu_id") else name
 
 
 def _commit(provenance: dict[str, Any]) -> str:

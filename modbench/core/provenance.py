@@ -59,6 +59,39 @@ def cpu_model() -> str | None:
     return platform.processor() or None
 
 
+def cpu_identity() -> str | None:
+    """The processor's vendor, family, model and stepping, and the instruction set torch's CPU
+    kernels use: one model name ("AMD EPYC") covers processors whose kernels sum floats
+    differently (AVX2 against AVX-512), so the name alone cannot say two runs had the same CPU."""
+    fields: dict[str, str] = {}
+    try:
+        for line in Path("/proc/cpuinfo").read_text(encoding="utf-8").splitlines():
+            key, _, value = line.partition(":")
+            key = key.strip()
+            if key in ("vendor_id", "cpu family", "model", "stepping") and key not in fields:
+                fields[key] = value.strip()
+    except OSError:
+        pass
+    if len(fields) < 4:
+        return None
+    import torch
+
+    return (
+        f"{fields['vendor_id']} family {fields['cpu family']} model {fields['model']} "
+        f"stepping {fields['stepping']}, torch kernels {torch.backends.cpu.get_cpu_capability()}"
+    )
+
+
+def same_cpu(a: dict[str, Any], b: dict[str, Any]) -> bool | None:
+    """Whether two runs' provenances name the same processor: None where their model names agree
+    but one of them did not record its identity (``cpu_identity``), so it cannot be told."""
+    if a.get("cpu") != b.get("cpu"):
+        return False
+    if not a.get("cpu_id") or not b.get("cpu_id"):
+        return None
+    return bool(a["cpu_id"] == b["cpu_id"])
+
+
 def provenance() -> dict[str, Any]:
     import torch
 
@@ -69,6 +102,7 @@ def provenance() -> dict[str, Any]:
         "platform": platform.platform(),
         "machine": platform.machine(),
         "cpu": cpu_model(),
+        "cpu_id": cpu_identity(),
         "cpu_count": os.cpu_count(),
         "torch_threads": torch.get_num_threads(),
     }

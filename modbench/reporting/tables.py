@@ -474,7 +474,8 @@ def handovers(results: ResultSet, rows: list[MetricRow], scenario: str) -> list[
 
 def _machine(provenance: dict[str, Any]) -> str:
     cpu, cores = provenance.get("cpu", "CPU unknown"), provenance.get("cpu_count")
-    return f"{cpu}, {provenance.get('machine')}, {cores} CPUs, {provenance.get('platform')}"
+    identity = f" ({provenance['cpu_id']})" if provenance.get("cpu_id") else ""
+    return f"{cpu}{identity}, {provenance.get('machine')}, {cores} CPUs, {provenance.get('platform')}"
 
 
 def provenance(results: ResultSet) -> list[tuple[str, str]]:

@@ -7,7 +7,7 @@ import pytest
 import torch
 
 from modbench.core.budget import Budget
-from modbench.core.provenance import cpu_model, package_versions
+from modbench.core.provenance import cpu_identity, cpu_model, package_versions, provenance, same_cpu
 from modbench.dev.fidelity import summarize
 from modbench.experiments.store import read_curve
 from modbench.learn.agents import make_agent
@@ -51,7 +51,8 @@ def test_a_committed_reach_run_is_reproduced_by_the_current_code():
     # committed 0.0/0.4/0.5 reads 0.0/0.6/0.7 on an AMD EPYC), so there the test asks for the same
     # learning within the noise of a 10-episode reading: two binomial standard errors at p = 0.5.
     made = json.loads((REACH_SEED0 / "provenance.json").read_text())
-    same = made.get("cpu") == cpu_model() and made["packages"] == package_versions()
+    same = same_cpu(made, provenance()) is True and made["packages"] == package_versions()
     tolerance = 1e-9 if same else 2 * (0.25 / 10) ** 0.5
     for point, row in zip(curve, committed, strict=True):
-        assert abs(point.success_rate - row["success_rate"]) <= tolerance, (made.get("cpu"), cpu_model())
+        where = (made.get("cpu"), cpu_model(), cpu_identity())
+        assert abs(point.success_rate - row["success_rate"]) <= tolerance, where

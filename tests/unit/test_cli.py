@@ -1,6 +1,8 @@
 import json
+import re
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 import torch
@@ -67,7 +69,10 @@ def test_train_writes_config_provenance_and_curve(tmp_path):
     assert config["seed"] == 3 and config["settings"]["hidden"] == [16, 16]  # as asked
     assert config["resolved_settings"]["batch_size"] == 256 and config["threads"] == 1  # as it ran
     assert (config["scenario"], config["arm"], config["agent"]) == ("ToyReach-v0", "ddpg_her", "ddpg_her")
-    assert json.loads((out / "provenance.json").read_text())["packages"]["torch"].startswith("2.13.0")
+    recorded = json.loads((out / "provenance.json").read_text())
+    assert recorded["packages"]["torch"].startswith("2.13.0")
+    if Path("/proc/cpuinfo").exists():  # the processor beyond its model name, as Linux reports it
+        assert re.fullmatch(r"\S+ family \d+ model \d+ stepping \d+, torch kernels \w+", recorded["cpu_id"])
     lines = (out / "curve.csv").read_text().splitlines()
     assert lines[0].startswith("epoch,env_steps,updates,wall_s,success_rate,mean_return,success/reach")
     assert len(lines) == 3  # header, epoch 0 (before training), epoch 1

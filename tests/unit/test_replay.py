@@ -7,9 +7,17 @@ import json
 
 import pytest
 
-from modbench.analysis.replay import DIFFERENT, IDENTICAL, NO_ORIGINAL, WITHIN_NOISE, compare_curves
+from modbench.analysis.replay import (
+    DIFFERENT,
+    IDENTICAL,
+    NO_ORIGINAL,
+    WITHIN_NOISE,
+    ReplayRow,
+    compare_curves,
+)
 from modbench.cli import main
 from modbench.core.errors import ModbenchError
+from modbench.core.provenance import same_cpu
 from modbench.experiments.matrix import load_matrix
 from modbench.experiments.runner import run_matrix
 from modbench.reporting.build import REPLAYED, build_report
@@ -70,6 +78,37 @@ def test_module_rates_count_and_a_different_return_alone_is_within_noise():
 def test_other_env_steps_are_different_even_at_equal_rates():
     original = [dict(row, env_steps=row["env_steps"] * 2) for row in _curve([0.1, 0.2])]
     assert compare_curves(_curve([0.1, 0.2]), original, 100).verdict == DIFFERENT
+
+
+ZEN5 = {"cpu": "AMD EPYC", "cpu_id": "AuthenticAMD family 26 model 2 stepping 1, torch kernels AVX512"}
+ZEN2 = {"cpu": "AMD EPYC", "cpu_id": "AuthenticAMD family 23 model 49 stepping 0, torch kernels AVX2"}
+
+
+def test_a_cpu_is_the_same_only_where_both_runs_recorded_its_identity():
+    assert same_cpu(ZEN5, dict(ZEN5)) is True
+    assert same_cpu(ZEN5, ZEN2) is False  # one model name, two processors
+    assert same_cpu(ZEN5, {"cpu": "AMD EPYC"}) is None  # a run from before the identity was recorded
+    assert same_cpu({"cpu": "AMD EPYC"}, {"cpu": "Intel(R) Xeon(R) Processor"}) is False
+
+
+@pytest.mark.parametrize(
+    ("same", "expected", "not_expected"),
+    [
+        (True, "not deterministic", "not recorded"),
+        (None, "its family and model not recorded", "not deterministic"),
+        (False, "another CPU (AMD EPYC", "not deterministic"),
+    ],
+)
+def test_a_differing_replay_is_called_nondeterministic_only_on_a_cpu_known_to_be_the_same(
+    same, expected, not_expected
+):
+    row = ReplayRow(
+        key="k", scenario="s", arm="a", seed=0, original="o", verdict=DIFFERENT, evaluations=3,
+        largest_gap=0.3, band=0.1, first_difference=2, cpu="AMD EPYC", original_cpu="AMD EPYC",
+        same_cpu=same, packages_differ=(), original_commit="", commit="",
+    )  # fmt: skip
+    assert row.same_machine_kind is (same is True)
+    assert expected in row.explanation and not_expected not in row.explanation
 
 
 TOY = """
