@@ -61,8 +61,9 @@ def cpu_model() -> str | None:
 
 def cpu_identity() -> str | None:
     """The processor's vendor, family, model and stepping, and the instruction set torch's CPU
-    kernels use: one model name ("AMD EPYC") covers processors whose kernels sum floats
-    differently (AVX2 against AVX-512), so the name alone cannot say two runs had the same CPU."""
+    kernels use: one model name ("AMD EPYC") covers several processor generations, and math
+    libraries pick their code path by processor (MKL does), so the name alone cannot say that two
+    runs summed their floats the same way."""
     fields: dict[str, str] = {}
     try:
         for line in Path("/proc/cpuinfo").read_text(encoding="utf-8").splitlines():
