@@ -180,7 +180,7 @@ def _print_plan(matrix: Matrix, results: Path) -> None:
     print(f"matrix {matrix.name}: {len(planned)} runs -> {results} (dry run: nothing is trained)")
     rows = []
     for run in planned:
-        if run.status == "finished":
+        if run.finished:
             estimate, source = "-", "-"
         else:
             estimate = "unknown" if run.estimate_s is None else _hours(run.estimate_s)
@@ -201,7 +201,7 @@ def _print_plan(matrix: Matrix, results: Path) -> None:
             noted.add(arm)
             for note in make_agent(run.spec.agent, **run.spec.run_settings).plan_notes(run.spec.task):
                 print(f"{run.spec.arm} (scenario {run.spec.scenario}): {note}")
-    todo = [r for r in planned if r.status != "finished"]
+    todo = [r for r in planned if not r.finished]
     known = [r.estimate_s for r in todo if r.estimate_s is not None]
     unknown = len(todo) - len(known)
     used = sorted({r.estimate_from for r in todo if r.estimate_from})

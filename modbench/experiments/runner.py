@@ -312,11 +312,17 @@ class PlannedRun:
     """What ``modbench run`` would do with one run of a matrix (``plan``)."""
 
     spec: RunSpec
-    status: str  # "finished", "resumes after epoch N" or "to run"
+    status: str  # "finished", "finished: RUN stands for it", "resumes after epoch N" or "to run"
     resolved_settings: dict[str, Any]
     estimate_s: float | None  # CPU seconds still to spend (None: nothing measured to estimate from)
     #: where the estimate's seconds per env step come from: one of ``ESTIMATE_SOURCES``
     estimate_from: str = ""
+
+    @property
+    def finished(self) -> bool:
+        """Nothing left to train: finished in the results folder, or a finished run the stop rule
+        ended before a lower cap stands for it (``stand_in``)."""
+        return self.status == "finished" or self.status.startswith("finished:")
 
 
 #: The sources of a dry run's CPU estimate, the first that knows the run's agent and task.

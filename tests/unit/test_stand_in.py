@@ -99,3 +99,34 @@ def test_an_arm_may_have_seeds_of_its_own(tmp_path):
         path.write_text(ARM_SEEDS.replace("ARM_SEEDS", bad))
         with pytest.raises(ModbenchError, match=message):
             load_matrix(str(path))
+
+
+def test_a_dry_run_counts_a_run_stood_for_as_finished(tmp_path, capsys):
+    """Seed 0 of the campaign's mddpg-from-reach ran at the old cap of 60 and stopped at 60%: at
+    the matrix's cap of 100 it stands for the run, which is finished, not to do."""
+    from pathlib import Path
+
+    from modbench.cli import main
+    from modbench.experiments.builtins import load_builtin_agents, load_builtin_tasks
+    from modbench.experiments.matrix import load_matrix
+    from modbench.experiments.runner import plan
+
+    campaign = Path(__file__).resolve().parents[2] / "reports" / "reference" / "thesis-campaign"
+    narrowed = tmp_path / "s2-seed0.toml"
+    text = (campaign / "s2.toml").read_text()
+    narrowed.write_text(
+        "\n".join(
+            'arms = ["mddpg-from-reach"]'
+            if line.startswith("arms = ")
+            else "seeds = [0]"
+            if line.startswith("seeds = ")
+            else line
+            for line in text.splitlines()
+        )  # fmt: skip
+    )
+    load_builtin_tasks()
+    load_builtin_agents()
+    (run,) = plan(load_matrix(str(narrowed)), campaign / "s2")
+    assert run.status.startswith("finished: thesis-s2.mddpg-from-reach.seed0.") and run.finished
+    assert main(["run", str(narrowed), "--results", str(campaign / "s2"), "--dry-run"]) == 0
+    assert "1 finished, 0 to do" in capsys.readouterr().out
