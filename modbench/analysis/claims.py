@@ -122,7 +122,7 @@ def _reduction_claim(
         if len(protocols) > 1:
             return Claim(text, "the two scenarios ran at different protocols", NOT_MEASURED, source)
     found = [
-        (info.name, arm, find_row(rows, info.name, arm, TASK, "ttt_reduction"))
+        (info, arm, find_row(rows, info.name, arm, TASK, "ttt_reduction"))
         for info in infos
         for arm in _transfer_arms(results, info)
     ]
@@ -135,8 +135,15 @@ def _reduction_claim(
             )
         return Claim(text, f"{wanted} not in these results", NOT_MEASURED, source)
     parts, values, undefined, bounds, fewest = [], [], False, [], math.inf
-    for s, arm, row in found:
-        if row is None or not np.isfinite(row.value):
+    for info, arm, row in found:
+        s = info.name
+        if row is None:  # no reduction to compute: the reference arm has no runs in these results
+            undefined = True
+            parts.append(
+                f"{s} {arm}: no reduction yet ({info.reference or 'its reference arm'} has no runs here)"
+            )
+            continue
+        if not np.isfinite(row.value):
             undefined = True
             parts.append(f"{s} {arm}: undefined (60% not reached within the caps)")
             continue

@@ -126,6 +126,13 @@ def test_undefined_reduction_is_not_yet_measured():
     assert claims[0].status == NOT_MEASURED and "undefined" in claims[0].measured
 
 
+def test_a_reduction_without_reference_runs_says_so_not_that_60_percent_was_missed():
+    claims = thesis_claims(result_set(FIVE), [])  # the transfer arm ran; no reduction row
+    assert claims[0].status == NOT_MEASURED
+    assert "no reduction yet (ddpg_her-scratch has no runs here)" in claims[0].measured
+    assert "not reached" not in claims[0].measured
+
+
 def test_fully_learned_and_variance_claims():
     results = result_set({"mddpg-from-reach": [0.95] * 5, "ddpg_her-scratch": [0.2, 0.6, 0.4, 0.2, 0.6]})
     fully = claim(thesis_claims(results, []), "fully learns")
