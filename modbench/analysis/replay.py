@@ -41,7 +41,7 @@ from modbench.analysis.claims import NOT_MEASURED, Claim, thesis_claims
 from modbench.analysis.metric_table import metric_rows
 from modbench.analysis.results import load_result_set
 from modbench.analysis.run_table import RunRow, run_rows
-from modbench.core.provenance import same_cpu
+from modbench.core.provenance import cpu_label, same_cpu
 from modbench.core.records import KEY_FIELDS
 from modbench.experiments.floors import recorded_floors
 from modbench.experiments.store import RunRecord, read_run, read_runs
@@ -193,8 +193,8 @@ def replay_rows(run_dirs: list[Path], folders: list[Path]) -> list[ReplayRow]:
                 largest_gap=match.largest_gap,
                 band=match.band,
                 first_difference=match.first_difference,
-                cpu=_cpu(provenance),
-                original_cpu=_cpu(before_provenance) if original is not None else "",
+                cpu=cpu_label(provenance),
+                original_cpu=cpu_label(before_provenance) if original is not None else "",
                 same_cpu=same_cpu(before_provenance, provenance) if original is not None else None,
                 packages_differ=_packages_differ(before_provenance, provenance)
                 if original is not None
@@ -210,11 +210,6 @@ def replay_rows(run_dirs: list[Path], folders: list[Path]) -> list[ReplayRow]:
 
 def _success(rows: list[dict[str, float]]) -> tuple[float, ...]:
     return tuple(row["success_rate"] for row in rows)
-
-
-def _cpu(provenance: dict[str, Any]) -> str:
-    name = str(provenance.get("cpu") or "unknown CPU")
-    return f"{name}, {provenance['cpu_id']}" if provenance.get("cpu_id") else name
 
 
 def _commit(provenance: dict[str, Any]) -> str:

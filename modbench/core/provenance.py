@@ -47,16 +47,22 @@ def git_commit(repo: Path | None = None) -> dict[str, Any]:
         return {"commit": None, "dirty": None}
 
 
+def _first_processor() -> dict[str, str]:
+    """The first processor's fields in /proc/cpuinfo (Linux; {} elsewhere)."""
+    fields: dict[str, str] = {}
+    try:
+        for line in Path("/proc/cpuinfo").read_text(encoding="utf-8").splitlines():
+            key, _, value = line.partition(":")
+            fields.setdefault(key.strip(), value.strip())
+    except OSError:
+        pass
+    return fields
+
+
 def cpu_model() -> str | None:
     """The processor's model name (Linux: /proc/cpuinfo): floats, and so curves, can differ
     between CPU models even with the same code, seed and packages."""
-    try:
-        for line in Path("/proc/cpuinfo").read_text(encoding="utf-8").splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or None
+    return _first_processor().get("model name") or platform.processor() or None
 
 
 def cpu_identity() -> str | None:
@@ -64,16 +70,8 @@ def cpu_identity() -> str | None:
     kernels use: one model name ("AMD EPYC") covers several processor generations, and math
     libraries pick their code path by processor (MKL does), so the name alone cannot say that two
     runs summed their floats the same way."""
-    fields: dict[str, str] = {}
-    try:
-        for line in Path("/proc/cpuinfo").read_text(encoding="utf-8").splitlines():
-            key, _, value = line.partition(":")
-            key = key.strip()
-            if key in ("vendor_id", "cpu family", "model", "stepping") and key not in fields:
-                fields[key] = value.strip()
-    except OSError:
-        pass
-    if len(fields) < 4:
+    fields = _first_processor()
+    if not all(fields.get(k) for k in ("vendor_id", "cpu family", "model", "stepping")):
         return None
     import torch
 
@@ -81,6 +79,12 @@ def cpu_identity() -> str | None:
         f"{fields['vendor_id']} family {fields['cpu family']} model {fields['model']} "
         f"stepping {fields['stepping']}, torch kernels {torch.backends.cpu.get_cpu_capability()}"
     )
+
+
+def cpu_label(provenance: dict[str, Any]) -> str:
+    """A run's CPU as a report names it: its model name, and its identity where it was recorded."""
+    name = str(provenance.get("cpu") or "unknown CPU")
+    return f"{name} ({provenance['cpu_id']})" if provenance.get("cpu_id") else name
 
 
 def same_cpu(a: dict[str, Any], b: dict[str, Any]) -> bool | None:

@@ -20,6 +20,7 @@ from modbench.analysis.results import TASK, TWIN_SUFFIX, ArmCurves, ResultSet, S
 from modbench.analysis.run_table import RunRow
 from modbench.analysis.stats import NO_INTERVAL
 from modbench.core.budget import Budget
+from modbench.core.provenance import cpu_label
 from modbench.experiments.floors import FLOORS_FILE, Floor
 
 _AT = f"{metrics.THRESHOLD:.0%}"
@@ -473,9 +474,8 @@ def handovers(results: ResultSet, rows: list[MetricRow], scenario: str) -> list[
 
 
 def _machine(provenance: dict[str, Any]) -> str:
-    cpu, cores = provenance.get("cpu", "CPU unknown"), provenance.get("cpu_count")
-    identity = f" ({provenance['cpu_id']})" if provenance.get("cpu_id") else ""
-    return f"{cpu}{identity}, {provenance.get('machine')}, {cores} CPUs, {provenance.get('platform')}"
+    cores = provenance.get("cpu_count")
+    return f"{cpu_label(provenance)}, {provenance.get('machine')}, {cores} CPUs, {provenance.get('platform')}"
 
 
 def provenance(results: ResultSet) -> list[tuple[str, str]]:
