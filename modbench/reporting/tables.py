@@ -268,6 +268,40 @@ def run_table(runs: list[RunRow], scenario: str) -> list[list[str]]:
     return out
 
 
+WHERE_COLUMNS = (
+    "Arm", "Seed", "Commit", "CPU", "Torch threads", "Resumed from a checkpoint (its last resume)",
+    "Wall per epoch",
+)  # fmt: skip
+
+
+def where_table(results: ResultSet, scenario: str) -> list[list[str]]:
+    """Where each finished run of ``scenario`` ran (``WHERE_COLUMNS``), in the run table's order, as
+    its own files record it: the commit and processor of its ``provenance.json``, the epoch its
+    ``config.json`` says it last resumed after, and its wall seconds per epoch of its target phase."""
+    info = next(s for s in results.scenarios if s.name == scenario)
+    order = {arm: index for index, (arm, _) in enumerate(info.arms)}
+    runs = [r for r in results.runs if r.scenario == scenario]
+    out = []
+    for run in sorted(runs, key=lambda r: (order.get(r.arm, 0), r.seed)):
+        prov, rows = run.provenance, run.rows
+        git = prov.get("git") or {}
+        commit = str(git.get("commit") or "unknown")[:7]
+        if git.get("dirty"):
+            commit += " (uncommitted changes)"
+        last_epoch = int(rows[-1]["epoch"]) if rows else 0
+        per_epoch = f"{rows[-1]['wall_s'] / last_epoch:.0f} s" if last_epoch > 0 else "-"
+        threads, resumed = str(prov.get("torch_threads", "?")), _resumed_text(run.config)
+        out.append([run.arm, str(run.seed), commit, cpu_label(prov), threads, resumed, per_epoch])
+    return out
+
+
+def _resumed_text(config: dict[str, Any]) -> str:
+    if "resumed_from_epoch" not in config:
+        return "not recorded"
+    resumed = config["resumed_from_epoch"]
+    return f"after epoch {resumed}" if isinstance(resumed, int) else "no (from epoch 0)"
+
+
 TASK_METRICS = ("asymptotic", "ttt_epochs", "ttt_reduction")  # each arm's task-level cells in tables.md
 
 
@@ -339,7 +373,9 @@ def markdown(
             "Reduction in epochs vs its twin, and declared pairs",
         )  # fmt: skip
         lines += [f"## {scenario.name} (target `{scenario.target}`)", ""]
+        where = [[f"`{cells[0]}`", *cells[1:]] for cells in where_table(results, scenario.name)]
         lines += [*_markdown_table(columns, run_lines), "", *_markdown_table(header, arm_lines), ""]
+        lines += ["Where each run ran:", "", *_markdown_table(WHERE_COLUMNS, where), ""]
         decided = [
             [f"`{cells[0]}`".replace(" vs ", "` vs `"), *cells[1:]]
             for cells in decision_table(decisions, scenario.name)

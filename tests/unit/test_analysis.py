@@ -223,6 +223,34 @@ def test_run_rows_are_what_the_arm_rows_pool(results):
     assert arm.value == pytest.approx(np.mean([r.asymptotic for r in runs]))
 
 
+def test_where_each_run_ran_reads_its_own_provenance_and_resume(tmp_path):
+    from modbench.experiments.store import read_run
+    from modbench.reporting.tables import where_table
+
+    root = write_results(tmp_path / "results")
+    run_dir = root / "toy-push.mddpg-scratch.seed1.x"
+    record = read_run(run_dir)
+    provenance = {"cpu": "AMD EPYC", "cpu_id": "AuthenticAMD family 26 model 2", "torch_threads": 1,
+                  "git": {"commit": "c6ece667e2788da8", "dirty": True}}  # fmt: skip
+    config = {**record.config, "resumed_from_epoch": 2}
+    write_finished_run(run_dir, config, provenance, record.rows, {})
+    first_run = root / "toy-push.mddpg-from-reach.seed0.x"
+    record = read_run(first_run)
+    write_finished_run(first_run, {**record.config, "resumed_from_epoch": None}, {}, record.rows, {})
+    table = where_table(load_result_set(root), "toy-push")
+    # the run table's order: the scenario's arms, then seeds
+    expected = [["mddpg-from-reach", seed] for seed in "012"] + [["mddpg-scratch", "0"]]
+    assert [cells[:2] for cells in table[:4]] == expected
+    by_run = {(cells[0], cells[1]): cells[2:] for cells in table}
+    # seed 1 of the twin ran 6 evaluations, epochs 0-5, in 6 wall seconds: 1.2 s an epoch
+    assert by_run["mddpg-scratch", "1"] == [
+        "c6ece66 (uncommitted changes)", "AMD EPYC (AuthenticAMD family 26 model 2)", "1", "after epoch 2",
+        "1 s",
+    ]  # fmt: skip
+    assert by_run["mddpg-from-reach", "0"][3] == "no (from epoch 0)"
+    assert by_run["mddpg-from-reach", "1"][:4] == ["unknown", "unknown CPU", "?", "not recorded"]
+
+
 def test_tables_md_holds_each_run_and_each_arm(tmp_path):
     from modbench.reporting.build import build_report
 
@@ -249,7 +277,9 @@ def test_tables_md_holds_each_run_and_each_arm(tmp_path):
     assert "(the reference)" in reference
     document = json.loads(out.metrics.read_text())
     assert len(document["runs"]) == sum(len(seeds) for _, _, seeds in ARMS.values())
-    assert "Each run" in out.html.read_text(encoding="utf-8")
+    html = out.html.read_text(encoding="utf-8")
+    assert "Each run" in html and "Resumed from a checkpoint (its last resume)" in html
+    assert "| `ddpg_her-scratch` | 2 | unknown | unknown CPU | ? | not recorded | 1 s |" in lines
 
 
 def test_report_shows_floor_twins_and_interval_kinds(tmp_path, monkeypatch):
