@@ -41,7 +41,7 @@ from modbench.analysis.claims import NOT_MEASURED, Claim, thesis_claims
 from modbench.analysis.metric_table import metric_rows
 from modbench.analysis.results import load_result_set
 from modbench.analysis.run_table import RunRow, run_rows
-from modbench.core.provenance import cpu_label, same_cpu
+from modbench.core.provenance import cpu_label, same_cpu, short_commit
 from modbench.core.records import KEY_FIELDS
 from modbench.experiments.floors import recorded_floors
 from modbench.experiments.store import RunRecord, read_run, read_runs
@@ -199,8 +199,8 @@ def replay_rows(run_dirs: list[Path], folders: list[Path]) -> list[ReplayRow]:
                 packages_differ=_packages_differ(before_provenance, provenance)
                 if original is not None
                 else (),
-                original_commit=_commit(before_provenance),
-                commit=_commit(provenance),
+                original_commit=short_commit(before_provenance),
+                commit=short_commit(provenance),
                 success=_success(rows),
                 original_success=_success(original.rows) if original is not None else (),
             )
@@ -210,11 +210,6 @@ def replay_rows(run_dirs: list[Path], folders: list[Path]) -> list[ReplayRow]:
 
 def _success(rows: list[dict[str, float]]) -> tuple[float, ...]:
     return tuple(row["success_rate"] for row in rows)
-
-
-def _commit(provenance: dict[str, Any]) -> str:
-    git = provenance.get("git")
-    return str(git.get("commit") or "")[:7] if isinstance(git, dict) else ""
 
 
 def _packages_differ(original: dict[str, Any], replay: dict[str, Any]) -> tuple[str, ...]:

@@ -87,6 +87,12 @@ def cpu_label(provenance: dict[str, Any]) -> str:
     return f"{name} ({provenance['cpu_id']})" if provenance.get("cpu_id") else name
 
 
+def short_commit(provenance: dict[str, Any]) -> str:
+    """The seven-character commit a run's provenance records ("": none recorded)."""
+    git = provenance.get("git")
+    return str(git.get("commit") or "")[:7] if isinstance(git, dict) else ""
+
+
 def same_cpu(a: dict[str, Any], b: dict[str, Any]) -> bool | None:
     """Whether two runs' provenances name the same processor: None where their model names agree
     but one of them did not record its identity (``cpu_identity``), so it cannot be told."""

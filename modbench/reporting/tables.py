@@ -20,7 +20,7 @@ from modbench.analysis.results import TASK, TWIN_SUFFIX, ArmCurves, ResultSet, S
 from modbench.analysis.run_table import RunRow
 from modbench.analysis.stats import NO_INTERVAL
 from modbench.core.budget import Budget
-from modbench.core.provenance import cpu_label
+from modbench.core.provenance import cpu_label, short_commit
 from modbench.experiments.floors import FLOORS_FILE, Floor
 
 _AT = f"{metrics.THRESHOLD:.0%}"
@@ -284,9 +284,8 @@ def where_table(results: ResultSet, scenario: str) -> list[list[str]]:
     out = []
     for run in sorted(runs, key=lambda r: (order.get(r.arm, 0), r.seed)):
         prov, rows = run.provenance, run.rows
-        git = prov.get("git") or {}
-        commit = str(git.get("commit") or "unknown")[:7]
-        if git.get("dirty"):
+        commit = short_commit(prov) or "unknown"
+        if isinstance(prov.get("git"), dict) and prov["git"].get("dirty"):
             commit += " (uncommitted changes)"
         last_epoch = int(rows[-1]["epoch"]) if rows else 0
         per_epoch = f"{rows[-1]['wall_s'] / last_epoch:.0f} s" if last_epoch > 0 else "-"
